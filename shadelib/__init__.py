@@ -1,0 +1,33 @@
+"""shadelib: combined shading methods (Romanyuk et al., 2010) on Mitsuba 3 G-buffers.
+
+Typical use::
+
+    import shadelib as sl
+    scene = sl.Scene(sl.uv_sphere(64), sl.Camera(width=256, height=256))
+    gb = sl.render_gbuffer(scene)
+    spans = sl.find_spans(gb)
+    lights = [sl.DirectionalLight((-1, -1, -1))]
+    ref = sl.shade_image(gb, spans, "phong", lights=lights, material=sl.Material(n=20))
+    img = sl.shade_image(gb, spans, "segment", lights=lights, material=sl.Material(n=20), k=3)
+    errors = sl.error_metrics(img.to_numpy(gb), ref.to_numpy(gb), gb.to_numpy("valid"))
+
+Importing selects the Dr.Jit variant (``SHADELAB_VARIANT`` or ``llvm_ad_rgb``) after
+checking that the loaded LLVM can run it; :func:`set_backend` switches later.
+"""
+
+from .backend import BackendError, describe, set_backend
+
+set_backend()
+
+from .gbuffer import GBuffer, render_gbuffer  # noqa: E402
+from .methods import ShadingResult, methods, shade_image  # noqa: E402
+from .metrics import error_metrics  # noqa: E402
+from .scene import (Camera, DirectionalLight, Material, PointLight, Scene, TriangleMesh,  # noqa: E402
+                    icosphere, load_mesh, torus, uv_sphere)
+from .spans import Spans, find_spans  # noqa: E402
+
+__all__ = [
+    "BackendError", "Camera", "DirectionalLight", "GBuffer", "Material", "PointLight", "Scene", "ShadingResult",
+    "Spans", "TriangleMesh", "describe", "error_metrics", "find_spans", "icosphere", "load_mesh", "methods",
+    "render_gbuffer", "set_backend", "shade_image", "torus", "uv_sphere",
+]

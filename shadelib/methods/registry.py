@@ -1,0 +1,102 @@
+"""The method registry: every shading method is a function of (G-buffer, spans, lights,
+material, component, its own parameters) to an image and a count of exact evaluations."""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import drjit as dr
+import mitsuba as mi
+import numpy as np
+
+from ..gbuffer import GBuffer
+from ..scene import Light, Material
+from ..shading import check_component
+from ..spans import Spans
+
+
+@dataclass
+class ShadingResult:
+    """A shaded image (flattened, zero where uncovered) and its cost in exact shadings.
+
+    Attributes:
+        image: ``W · H`` RGB values.
+        exact_evals: Number of exact evaluations of the shading model the method made.
+        covered: Number of covered pixels.
+    """
+
+    image: mi.Color3f
+    exact_evals: int
+    covered: int
+
+    @property
+    def exact_evals_per_px(self) -> float:
+        return self.exact_evals / self.covered
+
+    def to_numpy(self, gb: GBuffer) -> np.ndarray:
+        """The image as an ``(H, W, 3)`` float32 array."""
+        return np.array(self.image, dtype=np.float32).T.reshape(gb.height, gb.width, 3)
+
+
+MethodFn = Callable[..., ShadingResult]
+
+
+@dataclass(frozen=True)
+class Method:
+    """A registered method: its kernel and the names of the parameters it takes."""
+
+    name: str
+    fn: MethodFn
+    params: tuple[str, ...]
+    summary: str
+
+
+_METHODS: dict[str, Method] = {}
+
+
+def register_method(name: str, fn: MethodFn, *, params: tuple[str, ...] = (), summary: str = "") -> None:
+    """Make ``fn`` available to :func:`shade_image` under ``name``."""
+    _METHODS[name] = Method(name, fn, params, summary or (fn.__doc__ or "").strip().splitlines()[0])
+
+
+def methods() -> dict[str, Method]:
+    """All registered methods by name."""
+    return dict(_METHODS)
+
+
+def get_method(name: str) -> Method:
+    if name not in _METHODS:
+        raise ValueError(f"method {name!r} is unknown; allowed: {', '.join(sorted(_METHODS))}")
+    return _METHODS[name]
+
+
+def shade_image(gb: GBuffer, spans: Spans, method: str, *, lights: tuple[Light, ...] | list[Light],
+                material: Material, component: str = "both", **params: object) -> ShadingResult:
+    """Shade ``gb`` with the method registered as ``method``.
+
+    Args:
+        gb: The G-buffer.
+        spans: Its spans (:func:`shadelib.spans.find_spans`).
+        method: A registered name (see :func:`methods`).
+        lights: One or more lights.
+        material: The material.
+        component: ``"diffuse"``, ``"specular"`` or ``"both"`` (the ambient term, if any,
+            is always added).
+        **params: The method's own parameters (``k``, ``approx``, ``end``, ...).
+
+    Raises:
+        ValueError: unknown method, component or parameter, or a parameter out of range.
+    """
+    entry = get_method(method)
+    check_component(component)
+    lights = tuple(lights)
+    if not lights:
+        raise ValueError("lights must name at least one light")
+    unknown = sorted(set(params) - set(entry.params))
+    if unknown:
+        allowed = ", ".join(entry.params) or "none"
+        raise ValueError(f"method {method!r} takes no parameter {', '.join(unknown)}; its parameters: {allowed}")
+    result = entry.fn(gb, spans, lights=lights, material=material, component=component, **params)
+    dr.eval(result.image)
+    return result

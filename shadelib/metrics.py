@@ -1,0 +1,366 @@
+"""Error metrics between a test image and a reference image.
+
+Every function takes a test ``image`` and a ``reference`` as float arrays of
+shape (H, W, 3) holding linear RGB with sRGB primaries, plus a (H, W) bool
+``mask`` of the pixels to measure. Pure numpy, plus colour-science (CIEDE2000),
+flip-evaluator (FLIP) and scikit-image (SSIM).
+
+Spatial metrics (FLIP, SSIM) are computed on the whole image and only their
+per-pixel maps are averaged over the mask, so unmasked pixels next to the mask
+still influence the result through the filter footprints.
+"""
+
+from __future__ import annotations
+
+import math
+
+import colour
+import flip_evaluator
+import numpy as np
+from numpy.typing import NDArray
+from skimage.metrics import structural_similarity
+
+__all__ = [
+    "ciede2000",
+    "error_metrics",
+    "flip",
+    "relative_error_map",
+    "ssim",
+]
+
+_SRGB = colour.RGB_COLOURSPACES["sRGB"]
+_D65 = colour.CCS_ILLUMINANTS["CIE 1931 2 Degree Standard Observer"]["D65"]
+
+
+def _validate_images(
+    image: NDArray[np.floating],
+    reference: NDArray[np.floating],
+    mask: NDArray[np.bool_],
+) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.bool_]]:
+    """Check the common arguments and return them as float64 / bool arrays."""
+    arrays: dict[str, NDArray[np.float64]] = {}
+    for name, value in (("image", image), ("reference", reference)):
+        array = np.asarray(value)
+        # Integer arrays usually mean 8-bit display-encoded data, not linear RGB.
+        if not np.issubdtype(array.dtype, np.floating):
+            raise ValueError(
+                f"{name} must be a floating-point array of linear RGB, "
+                f"got dtype {array.dtype}"
+            )
+        if array.ndim != 3 or array.shape[-1] != 3:
+            raise ValueError(
+                f"{name} must have shape (H, W, 3), got {array.shape}"
+            )
+        n_bad = int(np.count_nonzero(~np.isfinite(array)))
+        if n_bad:
+            raise ValueError(
+                f"{name} must contain only finite values (no NaN or inf), "
+                f"found {n_bad} non-finite entries"
+            )
+        arrays[name] = array.astype(np.float64, copy=False)
+    image_f, reference_f = arrays["image"], arrays["reference"]
+    if image_f.shape != reference_f.shape:
+        raise ValueError(
+            f"image and reference must have the same shape, "
+            f"got image {image_f.shape} and reference {reference_f.shape}"
+        )
+
+    mask_b = np.asarray(mask)
+    # An int 0/1 mask would silently act as fancy indices, so demand bool.
+    if mask_b.dtype != np.bool_:
+        raise ValueError(f"mask must be a bool array, got dtype {mask_b.dtype}")
+    if mask_b.shape != image_f.shape[:2]:
+        raise ValueError(
+            f"mask must have shape (H, W) = {image_f.shape[:2]}, "
+            f"got {mask_b.shape}"
+        )
+    if not mask_b.any():
+        raise ValueError("mask must select at least one pixel, got an all-False mask")
+    return image_f, reference_f, mask_b
+
+
+def _check_option(name: str, value: float, *, allow_zero: bool) -> None:
+    """Raise unless ``value`` is finite and > 0 (or >= 0 with ``allow_zero``)."""
+    bound_ok = value >= 0.0 if allow_zero else value > 0.0
+    if not (math.isfinite(value) and bound_ok):
+        allowed = ">= 0" if allow_zero else "> 0"
+        raise ValueError(f"{name} must be finite and {allowed}, got {value!r}")
+
+
+def _relative_map(
+    image: NDArray[np.float64],
+    reference: NDArray[np.float64],
+    mask: NDArray[np.bool_],
+    threshold: float,
+) -> NDArray[np.float64]:
+    """Unvalidated core of :func:`relative_error_map`."""
+    usable = reference > threshold
+    # -inf in unusable channels makes them lose the channel max; the division
+    # is skipped there so dark channels raise no divide-by-zero warnings.
+    per_channel = np.divide(
+        np.abs(image - reference),
+        reference,
+        out=np.full(reference.shape, -np.inf),
+        where=usable,
+    )
+    valid = mask & usable.any(axis=-1)
+    return np.where(valid, per_channel.max(axis=-1), np.nan)
+
+
+def relative_error_map(
+    image: NDArray[np.floating],
+    reference: NDArray[np.floating],
+    mask: NDArray[np.bool_],
+    *,
+    threshold: float = 1e-3,
+) -> NDArray[np.float64]:
+    """Per-pixel relative error.
+
+    ``rel(p) = max_{c : R_c(p) > threshold} |I_c(p) - R_c(p)| / R_c(p)``
+
+    Args:
+        image: Test image, (H, W, 3) linear RGB.
+        reference: Reference image, (H, W, 3) linear RGB.
+        mask: (H, W) bool, pixels to measure.
+        threshold: Reference channels at or below this value are ignored, since
+            the relative error of a near-black channel is dominated by noise.
+
+    Returns:
+        (H, W) float64 map; NaN outside ``mask`` and where every reference
+        channel is <= ``threshold``.
+
+    Raises:
+        ValueError: On bad shapes/dtypes, an empty mask, non-finite values or a
+            negative ``threshold``.
+    """
+    image_f, reference_f, mask_b = _validate_images(image, reference, mask)
+    _check_option("threshold", threshold, allow_zero=True)
+    return _relative_map(image_f, reference_f, mask_b, threshold)
+
+
+def error_metrics(
+    image: NDArray[np.floating],
+    reference: NDArray[np.floating],
+    mask: NDArray[np.bool_],
+    *,
+    threshold: float = 1e-3,
+) -> dict[str, float]:
+    """Scalar error statistics over the masked pixels.
+
+    With ``d = I - R`` over the N masked pixels and 3 channels:
+    ``rmse = sqrt(mean(d**2))``, ``psnr = 20 * log10(max(R) / rmse)``,
+    ``max_abs_err = max|d|``; the ``*_rel_err`` keys summarise
+    :func:`relative_error_map` over its non-NaN pixels.
+
+    Args:
+        image: Test image, (H, W, 3) linear RGB.
+        reference: Reference image, (H, W, 3) linear RGB.
+        mask: (H, W) bool, pixels to measure.
+        threshold: See :func:`relative_error_map`.
+
+    Returns:
+        ``max_rel_err``, ``mean_rel_err``, ``p99_rel_err`` (NaN if no pixel has
+        a reference channel above ``threshold``), ``max_abs_err``, ``rmse``,
+        ``psnr`` (inf if ``rmse == 0``; -inf if the masked reference is black
+        but the image is not), ``n_pixels`` (masked count) and
+        ``n_rel_excluded`` (masked pixels left out of the relative error).
+
+    Raises:
+        ValueError: As for :func:`relative_error_map`.
+    """
+    image_f, reference_f, mask_b = _validate_images(image, reference, mask)
+    _check_option("threshold", threshold, allow_zero=True)
+
+    rel = _relative_map(image_f, reference_f, mask_b, threshold)
+    rel_values = rel[~np.isnan(rel)]
+    if rel_values.size:
+        max_rel = float(rel_values.max())
+        mean_rel = float(rel_values.mean())
+        p99_rel = float(np.percentile(rel_values, 99))
+    else:
+        max_rel = mean_rel = p99_rel = math.nan
+
+    diff = image_f[mask_b] - reference_f[mask_b]
+    rmse = float(np.sqrt(np.mean(diff**2)))
+    peak = float(reference_f[mask_b].max())
+    if rmse == 0.0:
+        psnr = math.inf
+    else:
+        # peak == 0 legitimately gives log10(0) = -inf; silence its warning.
+        with np.errstate(divide="ignore"):
+            psnr = float(20.0 * np.log10(peak / rmse))
+
+    n_pixels = int(np.count_nonzero(mask_b))
+    return {
+        "max_rel_err": max_rel,
+        "mean_rel_err": mean_rel,
+        "p99_rel_err": p99_rel,
+        "max_abs_err": float(np.abs(diff).max()),
+        "rmse": rmse,
+        "psnr": psnr,
+        "n_pixels": n_pixels,
+        "n_rel_excluded": n_pixels - int(rel_values.size),
+    }
+
+
+def _linear_srgb_to_lab(rgb: NDArray[np.float64]) -> NDArray[np.float64]:
+    """Linear sRGB (..., 3) -> CIE Lab (L in 0..100) under D65."""
+    # Input is already linear, so no decoding CCTF; the sRGB white is D65, the
+    # same white the Lab conversion uses, so no chromatic adaptation either.
+    xyz = colour.RGB_to_XYZ(
+        rgb,
+        _SRGB,
+        chromatic_adaptation_transform=None,
+        apply_cctf_decoding=False,
+    )
+    return colour.XYZ_to_Lab(xyz, illuminant=_D65)
+
+
+def ciede2000(
+    image: NDArray[np.floating],
+    reference: NDArray[np.floating],
+    mask: NDArray[np.bool_],
+) -> dict[str, float]:
+    """CIEDE2000 colour difference statistics over the masked pixels.
+
+    ``dE(p) = DeltaE00(Lab(R(p)), Lab(I(p)))`` with linear sRGB -> XYZ -> Lab
+    (D65, L on 0..100) via colour-science. Linear values above 1 are allowed
+    and not clipped: they map to L > 100, so the difference stays defined for
+    HDR pixels but is no longer a perceptual display-referred quantity there.
+
+    Args:
+        image: Test image, (H, W, 3) linear RGB.
+        reference: Reference image, (H, W, 3) linear RGB.
+        mask: (H, W) bool, pixels to measure.
+
+    Returns:
+        ``de2000_mean``, ``de2000_p95`` and ``de2000_max`` of ``dE`` over the
+        masked pixels.
+
+    Raises:
+        ValueError: On bad shapes/dtypes, an empty mask or non-finite values.
+    """
+    image_f, reference_f, mask_b = _validate_images(image, reference, mask)
+    # Pin colour-science's scale so a global set_domain_range_scale elsewhere
+    # cannot turn Lab into 0..1 and shrink every DeltaE.
+    with colour.domain_range_scale("reference"):
+        lab_reference = _linear_srgb_to_lab(reference_f[mask_b])
+        lab_image = _linear_srgb_to_lab(image_f[mask_b])
+        delta_e = colour.difference.delta_E_CIE2000(lab_reference, lab_image)
+    return {
+        "de2000_mean": float(np.mean(delta_e)),
+        "de2000_p95": float(np.percentile(delta_e, 95)),
+        "de2000_max": float(np.max(delta_e)),
+    }
+
+
+def _tonemap_srgb(rgb: NDArray[np.float64], exposure: float) -> NDArray[np.float32]:
+    """Fixed display mapping: ``srgb_oetf(clip(exposure * rgb, 0, 1))``."""
+    linear = np.clip(exposure * rgb, 0.0, 1.0)
+    encoded = np.where(
+        linear <= 0.0031308,
+        12.92 * linear,
+        1.055 * np.power(linear, 1.0 / 2.4) - 0.055,
+    )
+    # nbflip wants float32 (H, W, 3) C-contiguous buffers.
+    return np.ascontiguousarray(encoded, dtype=np.float32)
+
+
+def flip(
+    image: NDArray[np.floating],
+    reference: NDArray[np.floating],
+    mask: NDArray[np.bool_],
+    *,
+    exposure: float = 1.0,
+) -> tuple[float, NDArray[np.float64]]:
+    """LDR-FLIP error over the masked pixels.
+
+    Both images go through the same fixed mapping
+    ``T(x) = srgb_oetf(clip(exposure * x, 0, 1))`` (IEC 61966-2-1 piecewise
+    sRGB encoding), so every image compared with one reference is judged on
+    the same display. LDR-FLIP expects sRGB-encoded input (flip_evaluator's
+    ``inputsRGB=True``) and linearises it internally; passing linear values
+    with that flag would be decoded a second time and overstate the error.
+    Values the exposure pushes above 1 are clipped, i.e. highlights saturate.
+
+    ``flip = mean_{p in mask} FLIP(T(R), T(I))(p)``
+
+    Args:
+        image: Test image, (H, W, 3) linear RGB.
+        reference: Reference image, (H, W, 3) linear RGB.
+        mask: (H, W) bool, pixels to average over.
+        exposure: Linear scale applied before clipping; must be > 0.
+
+    Returns:
+        The masked mean FLIP and the full (H, W) float64 FLIP map in [0, 1].
+
+    Raises:
+        ValueError: On bad shapes/dtypes, an empty mask, non-finite values or a
+            non-positive ``exposure`` (flip_evaluator would call ``sys.exit``
+            on bad input, so everything is checked here first).
+    """
+    image_f, reference_f, mask_b = _validate_images(image, reference, mask)
+    _check_option("exposure", exposure, allow_zero=False)
+    # applyMagma=False returns the scalar error per pixel, not the colour-mapped
+    # visualisation; the library's own mean is over all pixels, so skip it.
+    error_map, _, _ = flip_evaluator.evaluate(
+        _tonemap_srgb(reference_f, exposure),
+        _tonemap_srgb(image_f, exposure),
+        "LDR",
+        inputsRGB=True,
+        applyMagma=False,
+        computeMeanError=False,
+    )
+    # nbflip returns (H, W, 1) float32.
+    error_map = np.asarray(error_map, dtype=np.float64)[..., 0]
+    return float(error_map[mask_b].mean()), error_map
+
+
+def ssim(
+    image: NDArray[np.floating],
+    reference: NDArray[np.floating],
+    mask: NDArray[np.bool_],
+    *,
+    data_range: float | None = None,
+) -> float:
+    """Mean SSIM over the masked pixels.
+
+    ``ssim = mean_{p in mask, c} S(R, I)(p, c)`` with ``S`` the full SSIM map
+    of ``skimage.metrics.structural_similarity`` (7x7 uniform window, computed
+    per channel). Unlike skimage's own scalar, border pixels are not cropped:
+    the mask alone decides which pixels count.
+
+    Args:
+        image: Test image, (H, W, 3) linear RGB, at least 7x7.
+        reference: Reference image, (H, W, 3) linear RGB.
+        mask: (H, W) bool, pixels to average over.
+        data_range: Dynamic range ``L`` in SSIM's constants ``(k L)^2``.
+            Defaults to ``max(R) - min(R)`` over the masked pixels; always
+            passed explicitly so skimage never guesses it from the dtype.
+
+    Returns:
+        The masked mean SSIM (1 for identical images).
+
+    Raises:
+        ValueError: On bad shapes/dtypes, an empty mask, non-finite values or a
+            non-positive ``data_range`` (including a default one from a
+            reference that is constant over the mask).
+    """
+    image_f, reference_f, mask_b = _validate_images(image, reference, mask)
+    if data_range is None:
+        masked_reference = reference_f[mask_b]
+        data_range = float(masked_reference.max() - masked_reference.min())
+        if data_range == 0.0:
+            raise ValueError(
+                "data_range must be > 0, but the reference is constant over "
+                "the mask so the default max - min is 0; pass data_range"
+            )
+    _check_option("data_range", data_range, allow_zero=False)
+    _, ssim_map = structural_similarity(
+        reference_f,
+        image_f,
+        data_range=data_range,
+        channel_axis=-1,
+        full=True,
+    )
+    return float(ssim_map[mask_b].mean())

@@ -1,0 +1,309 @@
+"""Scene description: triangle meshes, camera, lights and material.
+
+Everything here is plain data (NumPy arrays and dataclasses) validated on construction;
+:mod:`shadelib.gbuffer` turns it into a Mitsuba scene. Procedural meshes carry the
+analytic smooth normals of the surface they approximate as vertex normals.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+RGB = tuple[float, float, float]
+
+
+def _rgb(value: float | tuple[float, ...] | list[float], name: str) -> RGB:
+    arr = np.broadcast_to(np.asarray(value, dtype=float), (3,)) if np.ndim(value) == 0 else np.asarray(value, dtype=float)
+    if arr.shape != (3,) or not np.all(np.isfinite(arr)) or np.any(arr < 0):
+        raise ValueError(f"{name} must be a non-negative number or an RGB triple of them, got {value!r}")
+    return tuple(float(v) for v in arr)  # type: ignore[return-value]
+
+
+def _vec3(value: tuple[float, ...] | list[float], name: str, *, nonzero: bool = False) -> np.ndarray:
+    arr = np.asarray(value, dtype=float)
+    if arr.shape != (3,) or not np.all(np.isfinite(arr)):
+        raise ValueError(f"{name} must be three finite numbers, got {value!r}")
+    if nonzero and np.linalg.norm(arr) == 0:
+        raise ValueError(f"{name} must not be the zero vector")
+    return arr
+
+
+@dataclass(frozen=True)
+class TriangleMesh:
+    """An indexed triangle mesh with per-vertex normals.
+
+    Attributes:
+        name: Label used in tables (``sphere``, ``torus``, a file stem, ...).
+        positions: ``(V, 3)`` float vertex positions.
+        normals: ``(V, 3)`` unit vertex normals.
+        faces: ``(F, 3)`` vertex indices, counter-clockwise seen from outside.
+    """
+
+    name: str
+    positions: np.ndarray
+    normals: np.ndarray
+    faces: np.ndarray
+
+    def __post_init__(self) -> None:
+        p, n, f = (np.asarray(a) for a in (self.positions, self.normals, self.faces))
+        if f.ndim != 2 or f.shape[1] != 3 or len(f) == 0:
+            raise ValueError(f"mesh {self.name!r} has no triangles (faces must be an (F, 3) array with F > 0)")
+        if p.ndim != 2 or p.shape[1] != 3 or n.shape != p.shape:
+            raise ValueError(f"mesh {self.name!r}: positions and normals must both be (V, 3) arrays")
+        if f.min() < 0 or f.max() >= len(p):
+            raise ValueError(f"mesh {self.name!r}: face indices must lie in [0, {len(p) - 1}]")
+        if not (np.all(np.isfinite(p)) and np.all(np.isfinite(n))):
+            raise ValueError(f"mesh {self.name!r} has NaN or infinite positions or normals")
+        lengths = np.linalg.norm(n, axis=1)
+        if np.any(lengths < 1e-6):
+            raise ValueError(f"mesh {self.name!r} has zero-length vertex normals")
+        object.__setattr__(self, "positions", p.astype(np.float32))
+        object.__setattr__(self, "normals", (n / lengths[:, None]).astype(np.float32))
+        object.__setattr__(self, "faces", f.astype(np.uint32))
+
+    @property
+    def triangles(self) -> int:
+        return len(self.faces)
+
+
+def averaged_vertex_normals(positions: np.ndarray, faces: np.ndarray) -> np.ndarray:
+    """Vertex normals as the mean of the unit normals of the adjacent faces (Gouraud's rule)."""
+    p = positions[faces]
+    face_n = np.cross(p[:, 1] - p[:, 0], p[:, 2] - p[:, 0])
+    length = np.linalg.norm(face_n, axis=1, keepdims=True)
+    face_n = np.divide(face_n, length, out=np.zeros_like(face_n), where=length > 0)
+    normals = np.zeros_like(positions, dtype=float)
+    for corner in range(3):
+        np.add.at(normals, faces[:, corner], face_n)
+    length = np.linalg.norm(normals, axis=1, keepdims=True)
+    return np.divide(normals, length, out=np.zeros_like(normals), where=length > 0)
+
+
+def uv_sphere(segments: int, *, radius: float = 1.0) -> TriangleMesh:
+    """Latitude-longitude sphere with ``segments`` slices and ``segments // 2`` stacks.
+
+    Triangles: ``2 · segments · (segments // 2 − 1)``. Normals are the analytic ``p / r``.
+    """
+    if not isinstance(segments, int) or segments < 4:
+        raise ValueError(f"uv_sphere density (segments) must be an integer >= 4, got {segments!r}")
+    stacks = segments // 2
+    theta = np.linspace(0.0, math.pi, stacks + 1)[1:-1]
+    phi = np.arange(segments) * (2 * math.pi / segments)
+    t, f = np.meshgrid(theta, phi, indexing="ij")
+    ring = np.stack([np.sin(t) * np.cos(f), np.cos(t), -np.sin(t) * np.sin(f)], axis=-1).reshape(-1, 3)
+    unit = np.vstack([[0.0, 1.0, 0.0], ring, [0.0, -1.0, 0.0]])
+    south = len(unit) - 1
+
+    def vid(i: np.ndarray, j: np.ndarray) -> np.ndarray:
+        return 1 + i * segments + j % segments
+
+    j = np.arange(segments)
+    faces = [np.stack([np.zeros_like(j), vid(0, j), vid(0, j + 1)], axis=1)]
+    for i in range(stacks - 2):
+        a, b, c, d = vid(i, j), vid(i + 1, j), vid(i + 1, j + 1), vid(i, j + 1)
+        faces += [np.stack([a, b, c], axis=1), np.stack([a, c, d], axis=1)]
+    faces.append(np.stack([np.full_like(j, south), vid(stacks - 2, j + 1), vid(stacks - 2, j)], axis=1))
+    return TriangleMesh("uv_sphere", unit * radius, unit, np.vstack(faces))
+
+
+def icosphere(level: int, *, radius: float = 1.0) -> TriangleMesh:
+    """Icosahedron subdivided ``level`` times, vertices projected to the sphere.
+
+    Triangles: ``20 · 4^level``. Normals are the analytic ``p / r``.
+    """
+    if not isinstance(level, int) or not 0 <= level <= 8:
+        raise ValueError(f"icosphere density (subdivision level) must be an integer in [0, 8], got {level!r}")
+    g = (1 + math.sqrt(5)) / 2
+    verts = np.array([[-1, g, 0], [1, g, 0], [-1, -g, 0], [1, -g, 0], [0, -1, g], [0, 1, g],
+                      [0, -1, -g], [0, 1, -g], [g, 0, -1], [g, 0, 1], [-g, 0, -1], [-g, 0, 1]], float)
+    faces = np.array([[0, 11, 5], [0, 5, 1], [0, 1, 7], [0, 7, 10], [0, 10, 11], [1, 5, 9], [5, 11, 4],
+                      [11, 10, 2], [10, 7, 6], [7, 1, 8], [3, 9, 4], [3, 4, 2], [3, 2, 6], [3, 6, 8],
+                      [3, 8, 9], [4, 9, 5], [2, 4, 11], [6, 2, 10], [8, 6, 7], [9, 8, 1]])
+    for _ in range(level):
+        edges = np.sort(np.vstack([faces[:, [0, 1]], faces[:, [1, 2]], faces[:, [2, 0]]]), axis=1)
+        unique, inverse = np.unique(edges, axis=0, return_inverse=True)
+        mids = len(verts) + inverse.reshape(3, -1).T
+        verts = np.vstack([verts, (verts[unique[:, 0]] + verts[unique[:, 1]]) / 2])
+        a, b, c = faces.T
+        ab, bc, ca = mids.T
+        faces = np.vstack([np.stack(t, axis=1) for t in ([a, ab, ca], [b, bc, ab], [c, ca, bc], [ab, bc, ca])])
+    unit = verts / np.linalg.norm(verts, axis=1, keepdims=True)
+    return TriangleMesh("icosphere", unit * radius, unit, faces)
+
+
+def torus(segments: int, *, major_radius: float = 1.0, minor_radius: float = 0.4) -> TriangleMesh:
+    """Torus around the y axis with ``segments`` steps around the ring and ``segments // 2``
+    around the tube.
+
+    Triangles: ``2 · segments · (segments // 2)``. Normals are the analytic tube normals.
+    """
+    if not isinstance(segments, int) or segments < 6:
+        raise ValueError(f"torus density (segments) must be an integer >= 6, got {segments!r}")
+    if not 0 < minor_radius < major_radius:
+        raise ValueError("torus needs 0 < minor_radius < major_radius")
+    tube = segments // 2
+    u = np.arange(segments) * (2 * math.pi / segments)
+    v = np.arange(tube) * (2 * math.pi / tube)
+    uu, vv = np.meshgrid(u, v, indexing="ij")
+    normal = np.stack([np.cos(vv) * np.cos(uu), np.sin(vv), -np.cos(vv) * np.sin(uu)], axis=-1)
+    centre = np.stack([np.cos(uu), np.zeros_like(uu), -np.sin(uu)], axis=-1) * major_radius
+    positions = (centre + minor_radius * normal).reshape(-1, 3)
+    i, j = np.meshgrid(np.arange(segments), np.arange(tube), indexing="ij")
+    a = i * tube + j
+    b = ((i + 1) % segments) * tube + j
+    c = ((i + 1) % segments) * tube + (j + 1) % tube
+    d = i * tube + (j + 1) % tube
+    faces = np.vstack([np.stack([a, b, c], -1).reshape(-1, 3), np.stack([a, c, d], -1).reshape(-1, 3)])
+    return TriangleMesh("torus", positions, normal.reshape(-1, 3), faces)
+
+
+def _file_has_normals(path: Path) -> bool:
+    if path.suffix.lower() == ".obj":
+        with path.open("rb") as f:
+            return any(line.startswith(b"vn ") for line in f)
+    with path.open("rb") as f:
+        header = f.read(4096).split(b"end_header")[0]
+    return b" nx" in header
+
+
+def load_mesh(path: str | Path) -> TriangleMesh:
+    """Load an OBJ or PLY file through Mitsuba's loaders.
+
+    Vertex normals from the file are kept; a file without them gets the average of the
+    adjacent face normals, as Gouraud prescribes.
+
+    Raises:
+        FileNotFoundError: ``path`` does not exist.
+        ValueError: wrong extension, unreadable file, or a mesh without triangles.
+    """
+    import mitsuba as mi
+
+    path = Path(path)
+    if not path.is_file():
+        raise FileNotFoundError(f"mesh file {str(path)!r} does not exist")
+    kind = path.suffix.lower().lstrip(".")
+    if kind not in ("obj", "ply"):
+        raise ValueError(f"mesh file {str(path)!r}: unsupported extension; allowed: .obj, .ply")
+    try:
+        shape = mi.load_dict({"type": kind, "filename": str(path), "face_normals": True})
+    except Exception as exc:  # Mitsuba raises RuntimeError with its own message
+        raise ValueError(f"mesh file {str(path)!r} could not be read: {exc}") from exc
+    if shape.face_count() == 0:
+        raise ValueError(f"mesh file {str(path)!r} has no triangles")
+    params = mi.traverse(shape)
+    positions = np.array(params["vertex_positions"], dtype=np.float64).reshape(-1, 3)
+    faces = np.array(params["faces"], dtype=np.int64).reshape(-1, 3)
+    normals = None
+    if _file_has_normals(path):
+        with_normals = mi.load_dict({"type": kind, "filename": str(path)})
+        normals = np.array(mi.traverse(with_normals)["vertex_normals"], dtype=np.float64).reshape(-1, 3)
+        if normals.shape != positions.shape:
+            normals = None
+    if normals is None:
+        normals = averaged_vertex_normals(positions, faces)
+    return TriangleMesh(path.stem, positions, normals, faces)
+
+
+@dataclass(frozen=True)
+class Camera:
+    """Pinhole (or orthographic) camera looking from ``origin`` at ``target``.
+
+    ``fov`` is the horizontal field of view in degrees (perspective); ``ortho_scale`` the
+    half-width of the view in world units (orthographic). An orthographic camera makes
+    screen-linear and perspective-correct interpolation coincide.
+    """
+
+    width: int = 256
+    height: int = 256
+    origin: tuple[float, float, float] = (0.0, 0.0, 4.0)
+    target: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    up: tuple[float, float, float] = (0.0, 1.0, 0.0)
+    fov: float = 35.0
+    projection: str = "perspective"
+    ortho_scale: float = 1.2
+
+    def __post_init__(self) -> None:
+        for name in ("width", "height"):
+            value = getattr(self, name)
+            if not isinstance(value, int) or not 1 <= value <= 8192:
+                raise ValueError(f"camera {name} must be an integer in [1, 8192], got {value!r}")
+        o = _vec3(self.origin, "camera origin")
+        t = _vec3(self.target, "camera target")
+        u = _vec3(self.up, "camera up", nonzero=True)
+        if np.linalg.norm(t - o) == 0:
+            raise ValueError("camera origin and target must differ")
+        if np.linalg.norm(np.cross(t - o, u)) < 1e-9:
+            raise ValueError("camera up must not be parallel to the viewing direction")
+        if self.projection not in ("perspective", "orthographic"):
+            raise ValueError(f"camera projection {self.projection!r} is unknown; allowed: perspective, orthographic")
+        if not 0 < self.fov < 180:
+            raise ValueError(f"camera fov must be in (0, 180) degrees, got {self.fov!r}")
+        if not self.ortho_scale > 0:
+            raise ValueError(f"camera ortho_scale must be > 0, got {self.ortho_scale!r}")
+
+
+@dataclass(frozen=True)
+class DirectionalLight:
+    """A light at infinity. ``direction`` is the way the light travels (Mitsuba's
+    convention), so ``L = −direction / |direction|``; ``intensity`` is the irradiance."""
+
+    direction: tuple[float, float, float] = (-1.0, -1.0, -1.0)
+    intensity: float | RGB = 1.0
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "direction", tuple(_vec3(self.direction, "light direction", nonzero=True)))
+        object.__setattr__(self, "intensity", _rgb(self.intensity, "light intensity"))
+
+
+@dataclass(frozen=True)
+class PointLight:
+    """An isotropic point light; irradiance at distance d is ``intensity / d²``."""
+
+    position: tuple[float, float, float] = (2.0, 2.0, 3.0)
+    intensity: float | RGB = 10.0
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "position", tuple(_vec3(self.position, "light position")))
+        object.__setattr__(self, "intensity", _rgb(self.intensity, "light intensity"))
+
+
+Light = DirectionalLight | PointLight
+
+
+@dataclass(frozen=True)
+class Material:
+    """Lambert + Blinn-Phong material: ``k_d``, ``k_s`` (RGB allowed), exponent ``n``,
+    and an optional constant ambient term ``k_a``."""
+
+    kd: float | RGB = 0.7
+    ks: float | RGB = 0.3
+    n: float = 20.0
+    ka: float | RGB = 0.0
+
+    def __post_init__(self) -> None:
+        for name in ("kd", "ks", "ka"):
+            object.__setattr__(self, name, _rgb(getattr(self, name), f"material {name}"))
+        if not (isinstance(self.n, (int, float)) and math.isfinite(self.n) and self.n > 0):
+            raise ValueError(f"specular exponent n must be a number > 0, got {self.n!r}")
+
+
+@dataclass(frozen=True)
+class Scene:
+    """Meshes seen by one camera; lights and material are chosen at shading time."""
+
+    meshes: tuple[TriangleMesh, ...]
+    camera: Camera = field(default_factory=Camera)
+
+    def __post_init__(self) -> None:
+        meshes = (self.meshes,) if isinstance(self.meshes, TriangleMesh) else tuple(self.meshes)
+        if not meshes:
+            raise ValueError("a scene needs at least one mesh")
+        object.__setattr__(self, "meshes", meshes)
+
+    @property
+    def triangles(self) -> int:
+        return sum(m.triangles for m in self.meshes)
