@@ -37,6 +37,7 @@ class GBuffer:
         vertex_p, vertex_n: All vertex positions and unit normals.
         faces: Global vertex indices of every triangle.
         triangles: Number of triangles in the scene.
+        covered: Number of covered pixels.
     """
 
     width: int
@@ -57,15 +58,12 @@ class GBuffer:
     vertex_n: mi.Vector3f
     faces: mi.Vector3u
     triangles: int
+    covered: int
 
     @property
     def pixels(self) -> int:
         return self.width * self.height
 
-    @property
-    def covered(self) -> int:
-        """Number of covered pixels."""
-        return int(dr.count(self.valid)[0]) if dr.width(self.valid) else 0
 
     def light_vectors(self, lights: list[Light] | tuple[Light, ...]) -> list[mi.Vector3f]:
         """Per-pixel unit vectors **L** towards each light."""
@@ -173,6 +171,7 @@ def render_gbuffer(scene: Scene) -> GBuffer:
         n_face=masked(mi.Vector3f, si.n), shape_id=shape_id, prim_id=prim_id,
         bary=masked(mi.Vector3f, bary), depth=masked(mi.Float, si.t),
         vertex_p=vertex_p, vertex_n=vertex_n, faces=faces, triangles=scene.triangles,
+        covered=int(dr.count(valid)[0]),
     )
     dr.eval(gb.valid, gb.p, gb.v, gb.n_blend, gb.n_shading, gb.n_face, gb.shape_id, gb.prim_id, gb.bary, gb.depth)
     if gb.covered == 0:

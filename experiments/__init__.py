@@ -1,0 +1,1 @@
+"""shadelab experiments: YAML-configured sweeps composed from :mod:`shadelib`."""

@@ -1,0 +1,165 @@
+"""The ``shadelab`` command line (also ``python -m experiments``).
+
+Exit status: 0 on success, 2 for a bad config or bad arguments, 1 for a failure while
+running (including runs recorded as failed), 130 when interrupted.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+EXIT_OK, EXIT_FAILED, EXIT_USAGE, EXIT_INTERRUPTED = 0, 1, 2, 130
+
+
+class UsageError(Exception):
+    """Bad arguments: reported on stderr with exit status 2."""
+
+
+def _parse_only(items: list[str]) -> dict[str, str]:
+    from .grid import Run
+
+    allowed = list(Run.__dataclass_fields__)
+    out = {}
+    for item in items:
+        key, sep, value = item.partition("=")
+        if not sep or key not in allowed:
+            raise UsageError(f"--only {item!r}: expected KEY=VALUE with KEY one of {', '.join(allowed)}")
+        out[key] = value
+    return out
+
+
+def write_reports(results: Path, out_dir: Path) -> list[Path]:
+    """``table.md`` and ``plots/`` from ``results``."""
+    from .plots import write_plots
+    from .tables import load_results, render
+
+    df = load_results(results)
+    if df.empty:
+        return []
+    (out_dir / "table.md").write_text(render(df))
+    return [out_dir / "table.md", *write_plots(df, out_dir / "plots")]
+
+
+def cmd_run(args: argparse.Namespace) -> int:
+    from .config import ConfigError, load_config
+
+    try:
+        cfg, raw = load_config(args.config)
+        only = _parse_only(args.only or [])
+    except ConfigError as exc:
+        for problem in exc.problems:
+            print(f"error: {problem}", file=sys.stderr)
+        return EXIT_USAGE
+    import shadelib as sl
+    from .grid import groups
+    from .runner import Sweep, estimate_seconds, run_label
+
+    out_dir = Path(args.out) if args.out else Path("results") / cfg.name
+    try:
+        sl.set_backend(cfg.backend)
+    except (ValueError, sl.BackendError) as exc:
+        print(f"error: {args.config}: backend: {exc}", file=sys.stderr)
+        return EXIT_USAGE
+    sweep = Sweep(cfg, raw, Path(args.config), out_dir, resume=args.resume, only=only)
+    if not sweep.runs:
+        print(f"error: --only {' '.join(args.only or [])} selects none of the {len(sweep.all_runs)} runs",
+              file=sys.stderr)
+        return EXIT_USAGE
+    if args.dry_run:
+        axes = {name: sorted({str(getattr(r, name)) for r in sweep.runs}) for name in
+                ("scene", "density", "width", "height", "method", "component", "n", "k", "approx", "end")}
+        print(f"{cfg.name}: {len(sweep.runs)} runs in {len(groups(sweep.runs))} G-buffer groups"
+              f" ({len(sweep.all_runs)} before --only), references: {', '.join(cfg.ref)}")
+        for name, values in axes.items():
+            print(f"  {name:>9}: {', '.join(v if v != 'None' else '-' for v in values)}")
+        print(f"  estimated time: about {estimate_seconds(cfg, sweep.runs):.0f} s (rough)")
+        if args.verbose:
+            for run in sweep.runs:
+                print("   ", run_label(run))
+        return EXIT_OK
+    try:
+        summary = sweep.run(progress=not args.no_progress)
+    except KeyboardInterrupt:
+        print(f"\ninterrupted: finished rows are in {out_dir / 'results.csv'}; rerun with --resume", file=sys.stderr)
+        return EXIT_INTERRUPTED
+    written = write_reports(out_dir / "results.csv", out_dir)
+    print(f"{summary.done} runs done, {summary.skipped} already in results, {summary.failed} failed -> {out_dir}")
+    for path in written[:1]:
+        print(f"  table: {path}")
+    if len(written) > 1:
+        print(f"  plots: {len(written) - 1} in {out_dir / 'plots'}")
+    for failure in summary.failures:
+        print(f"  failed: {failure}", file=sys.stderr)
+    return EXIT_FAILED if summary.failed else EXIT_OK
+
+
+def cmd_table(args: argparse.Namespace) -> int:
+    from .tables import DEFAULT_BY, load_results, render
+
+    df = load_results(args.results)
+    by = [a for a in args.by.split(",") if a] if args.by is not None else list(DEFAULT_BY)
+    text = render(df, by=by, fmt=args.format)
+    if args.output:
+        Path(args.output).write_text(text)
+    else:
+        print(text, end="")
+    return EXIT_OK
+
+
+def cmd_plot(args: argparse.Namespace) -> int:
+    from .plots import KINDS, write_plots
+    from .tables import load_results
+
+    df = load_results(args.results)
+    kinds = tuple(KINDS if args.kind == "all" else args.kind.split(","))
+    out = Path(args.out) if args.out else Path(args.results).parent / "plots"
+    for path in write_plots(df, out, kinds=kinds, metric=args.metric):
+        print(path)
+    return EXIT_OK
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="shadelab", description=__doc__.splitlines()[0],
+                                     formatter_class=argparse.RawDescriptionHelpFormatter)
+    sub = parser.add_subparsers(dest="command", required=True)
+
+    run = sub.add_parser("run", help="run a YAML-configured sweep", description="Run the sweep of CONFIG.")
+    run.add_argument("config", help="YAML config file (see configs/quick.yaml)")
+    run.add_argument("--out", help="output folder (default results/<config name>/)")
+    run.add_argument("--resume", action="store_true", help="keep rows already in results.csv, compute the rest")
+    run.add_argument("--dry-run", action="store_true", help="print the expanded grid and a time estimate only")
+    run.add_argument("--only", nargs="+", metavar="KEY=VALUE", help="run only the runs whose fields match")
+    run.add_argument("--no-progress", action="store_true", help="no progress bar")
+    run.add_argument("-v", "--verbose", action="store_true", help="with --dry-run: list every run")
+    run.set_defaults(func=cmd_run)
+
+    table = sub.add_parser("table", help="tables from an existing results.csv (renders nothing)")
+    table.add_argument("results", help="results.csv of a sweep")
+    table.add_argument("--by", help="comma-separated columns to split tables by (default ref,component,n; '' for one)")
+    table.add_argument("--format", default="md", choices=("md", "csv", "latex"))
+    table.add_argument("--output", "-o", help="write to this file instead of stdout")
+    table.set_defaults(func=cmd_table)
+
+    plot = sub.add_parser("plot", help="plots from an existing results.csv (renders nothing)")
+    plot.add_argument("results", help="results.csv of a sweep")
+    plot.add_argument("--kind", default="all", help="pareto, k, density (comma-separated) or all")
+    plot.add_argument("--metric", default="mean_rel_err", help="mean_rel_err, p99_rel_err, max_rel_err or rmse")
+    plot.add_argument("--out", help="output folder (default: plots/ beside the results file)")
+    plot.set_defaults(func=cmd_plot)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    try:
+        return args.func(args)
+    except UsageError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return EXIT_USAGE
+    except (FileNotFoundError, ValueError) as exc:
+        if args.command == "run":
+            raise
+        print(f"error: {exc}", file=sys.stderr)
+        return EXIT_USAGE

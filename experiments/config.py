@@ -1,0 +1,251 @@
+"""The sweep configuration: a YAML file validated by pydantic models.
+
+Every problem is reported at once, each naming the file, the key path (``sweep.k[2]``)
+and what is allowed; :class:`ConfigError` carries them all.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Annotated, Any, Literal
+
+import yaml
+from pydantic import BaseModel, ConfigDict, Field, PlainValidator, ValidationError
+
+Vec3 = tuple[float, float, float]
+
+
+def _colour(value: Any) -> float | tuple[float, float, float]:
+    def number(v: Any) -> bool:
+        return isinstance(v, (int, float)) and not isinstance(v, bool) and v >= 0
+
+    if number(value):
+        return float(value)
+    if isinstance(value, (list, tuple)) and len(value) == 3 and all(number(v) for v in value):
+        return tuple(float(v) for v in value)  # type: ignore[return-value]
+    raise ValueError(f"must be a number >= 0 or an RGB triple [r, g, b] of them (got {value!r})")
+
+
+Colour = Annotated[float | tuple[float, float, float], PlainValidator(_colour)]
+Shape = Literal["uv_sphere", "icosphere", "torus", "mesh"]
+MethodName = Literal["flat", "gouraud", "phong", "segment", "dichotomy"]
+Component = Literal["diffuse", "specular", "both"]
+End = Literal["extrapolate", "clamp"]
+Approx = Literal["exact", "linear", "quadratic"] | list[float]
+Reference = Literal["phong"]
+SWEEP_AXES = ("density", "resolution", "method", "component", "n", "k", "approx", "end")
+
+
+class ConfigError(ValueError):
+    """An invalid configuration; ``problems`` lists one message per problem."""
+
+    def __init__(self, problems: list[str]) -> None:
+        super().__init__("\n".join(problems))
+        self.problems = problems
+
+
+class _Strict(BaseModel):
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+
+class ImageCfg(_Strict):
+    width: int = Field(256, ge=8, le=8192)
+    height: int = Field(256, ge=8, le=8192)
+
+
+class CameraCfg(_Strict):
+    origin: Vec3 = (0.0, 0.0, 4.0)
+    target: Vec3 = (0.0, 0.0, 0.0)
+    up: Vec3 = (0.0, 1.0, 0.0)
+    fov: float = Field(35.0, gt=0, lt=180, description="horizontal field of view, degrees")
+    projection: Literal["perspective", "orthographic"] = "perspective"
+    ortho_scale: float = Field(1.2, gt=0)
+
+
+class SceneCfg(_Strict):
+    name: str = Field(pattern=r"^[A-Za-z0-9_.-]+$")
+    shape: Shape
+    density: int | list[int] | None = Field(None, description="segments (uv_sphere, torus) or level (icosphere)")
+    file: Path | None = None
+
+
+class LightCfg(_Strict):
+    type: Literal["directional", "point"]
+    direction: Vec3 | None = None
+    position: Vec3 | None = None
+    intensity: Colour = 1.0
+
+
+class MaterialCfg(_Strict):
+    kd: Colour = 0.7
+    ks: Colour = 0.3
+    n: float = Field(20.0, gt=0)
+    ka: Colour = 0.0
+
+
+class SweepCfg(_Strict):
+    method: list[MethodName] = Field(min_length=1)
+    k: list[Annotated[int, Field(ge=0, le=13)]] = [2]
+    n: list[Annotated[float, Field(gt=0)]] | None = None
+    approx: list[Approx] = ["linear"]
+    end: list[End] = ["extrapolate"]
+    component: list[Component] = ["both"]
+    resolution: list[Annotated[int, Field(ge=8, le=8192)] | tuple[int, int]] | None = None
+    density: list[int] | None = None
+    zip: list[list[Literal[SWEEP_AXES]]] = []  # type: ignore[valid-type]
+
+
+class TimingCfg(_Strict):
+    enabled: bool = True
+    warmup: int = Field(1, ge=0, le=100)
+    repeats: int = Field(5, ge=1, le=1000)
+
+
+class ImagesCfg(_Strict):
+    select: list[dict[str, Any]] = Field([], description="runs whose parameters match one entry get images")
+    max_size: int = Field(256, ge=16, description="longest side of saved PNGs")
+
+
+class Config(_Strict):
+    name: str = Field(pattern=r"^[A-Za-z0-9_-]+$")
+    description: str = ""
+    backend: Literal["llvm_ad_rgb", "cuda_ad_rgb"] = "llvm_ad_rgb"
+    image: ImageCfg = ImageCfg()
+    camera: CameraCfg = CameraCfg()
+    scenes: list[SceneCfg] = Field(min_length=1)
+    lights: list[LightCfg] = Field(min_length=1)
+    material: MaterialCfg = MaterialCfg()
+    sweep: SweepCfg
+    ref: list[Reference] = ["phong"]
+    threshold: float = Field(1e-3, gt=0, description="reference level below which relative error is not taken")
+    timing: TimingCfg = TimingCfg()
+    images: ImagesCfg = ImagesCfg()
+
+
+def key_path(loc: tuple[Any, ...]) -> str:
+    """``('sweep', 'k', 2)`` → ``sweep.k[2]``."""
+    out = ""
+    for part in loc:
+        if isinstance(part, int):
+            out += f"[{part}]"
+        elif not str(part).startswith(("function-", "literal[", "tuple[", "list[", "int", "float")):
+            out += ("." if out else "") + str(part)
+    return out or "(top level)"
+
+
+def _allowed_keys(loc: tuple[Any, ...]) -> str:
+    """The keys the model at the parent of ``loc`` accepts."""
+    model: Any = Config
+    for part in loc[:-1]:
+        if isinstance(part, int) or model is None:
+            continue
+        field = model.model_fields.get(part)
+        if field is None:
+            return ""
+        annotation = field.annotation
+        args = getattr(annotation, "__args__", ())
+        model = next((a for a in (annotation, *args) if isinstance(a, type) and issubclass(a, BaseModel)), None)
+    return ", ".join(model.model_fields) if model else ""
+
+
+def _message(error: dict[str, Any]) -> str:
+    msg = error["msg"]
+    if error["type"] == "extra_forbidden":
+        return f"unknown key; allowed: {_allowed_keys(error['loc'])}"
+    if error["type"] != "missing" and not isinstance(error["input"], (dict, list)):
+        msg += f" (got {error['input']!r})"
+    return msg
+
+
+def _semantic_problems(cfg: Config, base: Path) -> list[tuple[str, str]]:
+    """Checks that span several keys, as (key path, message)."""
+    problems: list[tuple[str, str]] = []
+    names = [s.name for s in cfg.scenes]
+    for i, scene in enumerate(cfg.scenes):
+        where = f"scenes[{i}]"
+        if names.count(scene.name) > 1:
+            problems.append((f"{where}.name", f"scene name {scene.name!r} is used twice; names must be unique"))
+        if scene.shape == "mesh":
+            if scene.file is None:
+                problems.append((f"{where}.file", "shape 'mesh' needs a file (an .obj or .ply path)"))
+            elif not (base / scene.file).is_file():
+                problems.append((f"{where}.file", f"mesh file {str(base / scene.file)!r} does not exist"))
+            elif scene.file.suffix.lower() not in (".obj", ".ply"):
+                problems.append((f"{where}.file", "mesh file must end in .obj or .ply"))
+        else:
+            if scene.file is not None:
+                problems.append((f"{where}.file", f"file only applies to shape 'mesh', not {scene.shape!r}"))
+            if scene.density is None and cfg.sweep.density is None:
+                problems.append((f"{where}.density", f"shape {scene.shape!r} needs a density "
+                                 "(here or in sweep.density)"))
+            densities = cfg.sweep.density or ([scene.density] if isinstance(scene.density, int) else scene.density or [])
+            lo = {"uv_sphere": 4, "torus": 6, "icosphere": 0}[scene.shape]
+            hi = 8 if scene.shape == "icosphere" else 4096
+            for j, d in enumerate(densities):
+                if not lo <= d <= hi:
+                    key = f"sweep.density[{j}]" if cfg.sweep.density else f"{where}.density"
+                    problems.append((key, f"density {d} out of range for {scene.shape}: allowed [{lo}, {hi}]"))
+    for i, light in enumerate(cfg.lights):
+        need = "direction" if light.type == "directional" else "position"
+        other = "position" if need == "direction" else "direction"
+        if getattr(light, need) is None:
+            problems.append((f"lights[{i}].{need}", f"a {light.type} light needs a {need}"))
+        if getattr(light, other) is not None:
+            problems.append((f"lights[{i}].{other}", f"a {light.type} light takes no {other}"))
+        if light.direction is not None and all(c == 0 for c in light.direction):
+            problems.append((f"lights[{i}].direction", "direction must not be the zero vector"))
+    widths = [r if isinstance(r, int) else r[0] for r in (cfg.sweep.resolution or [cfg.image.width])]
+    k_max = min(widths).bit_length() - 1
+    for j, k in enumerate(cfg.sweep.k):
+        if k > k_max:
+            problems.append((f"sweep.k[{j}]", f"k = {k} gives segments wider than the image ({min(widths)} px); "
+                             f"allowed: 0..{k_max}"))
+    for j, approx in enumerate(cfg.sweep.approx):
+        if isinstance(approx, list) and not 1 <= len(approx) <= 8:
+            problems.append((f"sweep.approx[{j}]", "a custom approximation needs 1 to 8 coefficients "
+                             "(ascending powers of z)"))
+    if "clamp" in cfg.sweep.end and cfg.sweep.method == ["dichotomy"]:
+        problems.append(("sweep.end", "end 'clamp' does not apply to dichotomy (allowed: extrapolate)"))
+    seen: set[str] = set()
+    for g, group in enumerate(cfg.sweep.zip):
+        lengths = set()
+        for axis in group:
+            if axis in seen:
+                problems.append((f"sweep.zip[{g}]", f"axis {axis!r} appears in more than one zip group"))
+            seen.add(axis)
+            values = getattr(cfg.sweep, axis)
+            if values is None:
+                problems.append((f"sweep.zip[{g}]", f"axis {axis!r} is zipped but sweep.{axis} is not given"))
+            else:
+                lengths.add(len(values))
+        if len(lengths) > 1:
+            problems.append((f"sweep.zip[{g}]", f"zipped axes {group} must have lists of equal length"))
+    return problems
+
+
+def load_config(path: str | Path) -> tuple[Config, dict[str, Any]]:
+    """Read and validate a config file.
+
+    Returns:
+        The validated config and the raw mapping as given.
+
+    Raises:
+        ConfigError: with one message per problem, each naming the file and key path.
+    """
+    path = Path(path)
+    if not path.is_file():
+        raise ConfigError([f"{path}: config file does not exist"])
+    try:
+        raw = yaml.safe_load(path.read_text())
+    except yaml.YAMLError as exc:
+        raise ConfigError([f"{path}: not valid YAML: {exc}"]) from exc
+    if not isinstance(raw, dict):
+        raise ConfigError([f"{path}: the top level must be a mapping of keys (name, scenes, sweep, ...)"])
+    try:
+        cfg = Config.model_validate(raw)
+    except ValidationError as exc:
+        raise ConfigError([f"{path}: {key_path(e['loc'])}: {_message(e)}" for e in exc.errors()]) from exc
+    problems = _semantic_problems(cfg, path.parent)
+    if problems:
+        raise ConfigError([f"{path}: {key}: {msg}" for key, msg in problems])
+    return cfg, raw

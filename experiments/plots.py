@@ -1,0 +1,124 @@
+"""Quality-versus-speed plots from a ``results.csv`` (PNG, labelled axes and legends)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import pandas as pd  # noqa: E402
+
+KINDS = ("pareto", "k", "density")
+METRIC_LABELS = {
+    "mean_rel_err": "mean relative error",
+    "p99_rel_err": "99th-percentile relative error",
+    "max_rel_err": "max relative error",
+    "rmse": "RMSE",
+}
+
+
+def variant(row: pd.Series) -> str:
+    """``segment``, ``dichotomy linear``, ``segment clamp``: a method with its non-k parameters."""
+    parts = [row["method"]]
+    if isinstance(row.get("approx"), str):
+        parts.append(row["approx"])
+    if row.get("end") == "clamp":
+        parts.append("clamp")
+    return " ".join(parts)
+
+
+def _prepare(df: pd.DataFrame) -> pd.DataFrame:
+    df = df.copy()
+    df["variant"] = df.apply(variant, axis=1)
+    return df
+
+
+def _slices(df: pd.DataFrame):
+    for (ref, component, n), part in df.groupby(["ref", "component", "n"], sort=True):
+        yield f"ref={ref}, {component}, n={n:g}", f"{ref}_{component}_n{n:g}", part
+
+
+def _finish(fig, ax, path: Path, title: str, xlabel: str, ylabel: str, *, logx: bool = False) -> Path:
+    ax.set_title(title, fontsize=9)
+    ax.set_xlabel(xlabel)
+    ax.set_ylabel(ylabel)
+    ax.set_yscale("log")
+    if logx:
+        ax.set_xscale("log")
+    ax.grid(True, which="both", alpha=0.3)
+    ax.legend(fontsize=7, loc="best")
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
+def pareto(df: pd.DataFrame, out: Path, metric: str = "mean_rel_err") -> list[Path]:
+    """Error against speed-up over per-pixel Phong, one plot per reference, component and n."""
+    paths = []
+    if "speedup" not in df or df["speedup"].isna().all():
+        return paths
+    for title, stem, part in _slices(_prepare(df)):
+        fig, ax = plt.subplots(figsize=(6, 4.5))
+        part = part[part[metric] > 0]
+        for name, rows in part.groupby("variant", sort=True):
+            for density, sub in rows.groupby("density", dropna=False, sort=True):
+                label = f"{name}" + (f" (density {density:g})" if pd.notna(density) else "")
+                ax.plot(sub["speedup"], sub[metric], "o-" if sub["k"].notna().any() else "s", label=label, ms=4)
+                for _, r in sub.iterrows():
+                    if pd.notna(r["k"]):
+                        ax.annotate(f"k={int(r['k'])}", (r["speedup"], r[metric]), fontsize=6,
+                                    xytext=(3, 3), textcoords="offset points")
+        ax.axvline(1.0, color="grey", lw=0.8, ls="--")
+        paths.append(_finish(fig, ax, out / f"pareto_{stem}.png", f"error vs speed-up ({title})",
+                             "speed-up over per-pixel phong (kernel time ratio)", METRIC_LABELS[metric]))
+    return paths
+
+
+def error_vs_k(df: pd.DataFrame, out: Path, metric: str = "mean_rel_err") -> list[Path]:
+    """Error against segment exponent k for the combined methods."""
+    paths = []
+    df = _prepare(df[df["k"].notna()])
+    for title, stem, part in _slices(df):
+        fig, ax = plt.subplots(figsize=(6, 4.5))
+        for (name, density), sub in part.groupby(["variant", "density"], dropna=False, sort=True):
+            sub = sub.sort_values("k")
+            label = name + (f" (density {density:g})" if pd.notna(density) else "")
+            ax.plot(sub["k"], sub[metric].clip(lower=1e-12), "o-", label=label, ms=4)
+        paths.append(_finish(fig, ax, out / f"error_vs_k_{stem}.png", f"error vs k ({title})",
+                             "k (segments of 2^k pixels)", METRIC_LABELS[metric]))
+    return paths
+
+
+def error_vs_density(df: pd.DataFrame, out: Path, metric: str = "mean_rel_err") -> list[Path]:
+    """Error against triangle count, one line per method (and k)."""
+    paths = []
+    df = _prepare(df)
+    if df["triangles"].nunique() < 2:
+        return paths
+    df["line"] = df.apply(lambda r: r["variant"] + (f" k={int(r['k'])}" if pd.notna(r["k"]) else ""), axis=1)
+    for title, stem, part in _slices(df):
+        for scene, sub_scene in part.groupby("scene", sort=True):
+            fig, ax = plt.subplots(figsize=(6, 4.5))
+            for name, sub in sub_scene.groupby("line", sort=True):
+                sub = sub.sort_values("triangles")
+                ax.plot(sub["triangles"], sub[metric].clip(lower=1e-12), "o-", label=name, ms=4)
+            paths.append(_finish(fig, ax, out / f"error_vs_density_{scene}_{stem}.png",
+                                 f"error vs mesh density, {scene} ({title})", "triangles", METRIC_LABELS[metric],
+                                 logx=True))
+    return paths
+
+
+def write_plots(df: pd.DataFrame, out: Path, *, kinds: tuple[str, ...] = KINDS,
+                metric: str = "mean_rel_err") -> list[Path]:
+    """All requested plot kinds into ``out``; returns the files written."""
+    bad = [k for k in kinds if k not in KINDS]
+    if bad:
+        raise ValueError(f"--kind {','.join(bad)}: unknown; allowed: {', '.join(KINDS)}")
+    if metric not in METRIC_LABELS:
+        raise ValueError(f"--metric {metric!r}: unknown; allowed: {', '.join(METRIC_LABELS)}")
+    out.mkdir(parents=True, exist_ok=True)
+    makers = {"pareto": pareto, "k": error_vs_k, "density": error_vs_density}
+    return [p for kind in kinds for p in makers[kind](df, out, metric)]

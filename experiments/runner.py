@@ -1,0 +1,220 @@
+"""Running a sweep: per G-buffer group, render once, then shade, measure and time each run."""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from tqdm import tqdm
+
+import shadelib as sl
+from shadelib import metrics, timing
+
+from .config import Config, SceneCfg
+from .grid import Run, expand, groups
+from .images import save_run_images
+from .manifest import machine, now
+from .store import ResultsStore, write_json
+
+
+@dataclass
+class SweepSummary:
+    runs: int
+    done: int
+    failed: int
+    skipped: int
+    out_dir: Path
+    failures: list[str] = field(default_factory=list)
+
+
+def make_mesh(scene: SceneCfg, density: int | None, base: Path) -> sl.TriangleMesh:
+    if scene.shape == "mesh":
+        return sl.load_mesh(base / scene.file)
+    return {"uv_sphere": sl.uv_sphere, "icosphere": sl.icosphere, "torus": sl.torus}[scene.shape](density)
+
+
+def make_lights(cfg: Config) -> tuple[sl.scene.Light, ...]:
+    return tuple(
+        sl.DirectionalLight(light.direction, light.intensity) if light.type == "directional"
+        else sl.PointLight(light.position, light.intensity)
+        for light in cfg.lights
+    )
+
+
+def make_camera(cfg: Config, width: int, height: int) -> sl.Camera:
+    return sl.Camera(width=width, height=height, **cfg.camera.model_dump())
+
+
+def select_runs(runs: list[Run], only: dict[str, str]) -> list[Run]:
+    """Runs whose fields match every ``--only KEY=VALUE`` filter (compared as text)."""
+    def text(value: Any) -> str:
+        return "" if value is None else (f"{value:g}" if isinstance(value, float) else str(value))
+
+    return [r for r in runs if all(text(getattr(r, key)) == value or str(getattr(r, key)) == value
+                                   for key, value in only.items())]
+
+
+def matches(run: Run, selector: dict[str, Any]) -> bool:
+    return all(getattr(run, key, None) == value or (isinstance(value, (int, float)) and getattr(run, key, None)
+               is not None and not isinstance(getattr(run, key), str) and float(getattr(run, key)) == float(value))
+               for key, value in selector.items())
+
+
+def estimate_seconds(cfg: Config, runs: list[Run]) -> float:
+    """A rough wall-time estimate from pixel counts (measured once on a 2-core CPU)."""
+    rounds = 1 + (2 * (cfg.timing.warmup + cfg.timing.repeats) if cfg.timing.enabled else 0)
+    per_run = sum(0.25 + rounds * r.width * r.height * 1.2e-8 for r in runs)
+    return 1.5 * len(groups(runs)) + per_run
+
+
+class Sweep:
+    """One sweep of ``cfg`` into ``out_dir``."""
+
+    def __init__(self, cfg: Config, raw: dict[str, Any], config_path: Path, out_dir: Path, *,
+                 resume: bool = False, only: dict[str, str] | None = None) -> None:
+        self.cfg, self.raw, self.config_path, self.out_dir = cfg, raw, config_path, out_dir
+        self.all_runs = expand(cfg)
+        self.runs = select_runs(self.all_runs, only or {})
+        self.resume = resume
+        self.only = only or {}
+        self.counter = timing.KernelCounter()
+        self.lights = make_lights(cfg)
+
+    def run(self, *, progress: bool = True) -> SweepSummary:
+        out = self.out_dir
+        out.mkdir(parents=True, exist_ok=True)
+        results = out / "results.csv"
+        if not self.resume and results.exists():
+            results.replace(out / "results.csv.prev")  # one level of backup, never silently lost
+        store = ResultsStore(results, resume=self.resume)
+        done = store.done()
+        todo = [r for r in self.runs if r.key not in done]
+        started = now()
+        manifest = self._manifest(started, None, len(todo))
+        write_json(out / "manifest.json", manifest)
+        summary = SweepSummary(runs=len(self.runs), done=0, failed=0, skipped=len(self.runs) - len(todo), out_dir=out)
+        bar = tqdm(total=len(todo), disable=not progress, unit="run", dynamic_ncols=True)
+        try:
+            for group, group_runs in groups(todo).items():
+                self._run_group(group, group_runs, store, summary, bar)
+        finally:
+            bar.close()
+            write_json(out / "manifest.json", self._manifest(started, now(), len(todo), summary))
+        return summary
+
+    def _manifest(self, started: str, ended: str | None, todo: int, summary: SweepSummary | None = None) -> dict:
+        return {
+            "name": self.cfg.name,
+            "config_file": str(self.config_path),
+            "config_as_given": self.raw,
+            "config_expanded": self.cfg.model_dump(mode="json"),
+            "runs_total": len(self.all_runs),
+            "runs_selected": len(self.runs),
+            "runs_to_compute": todo,
+            "only": self.only,
+            "resume": self.resume,
+            "runs_done": summary.done if summary else 0,
+            "runs_failed": summary.failed if summary else 0,
+            "kernel_compiles": self.counter.compiles,
+            "kernels_launched": self.counter.kernels,
+            "started": started,
+            "ended": ended,
+            "machine": machine(),
+        }
+
+    def _run_group(self, group: tuple, runs: list[Run], store: ResultsStore, summary: SweepSummary, bar: tqdm) -> None:
+        scene_name, density, width, height = group
+        scene_cfg = next(s for s in self.cfg.scenes if s.name == scene_name)
+        bar.set_postfix_str(f"{scene_name} d={density} {width}x{height}: G-buffer")
+        try:
+            mesh = make_mesh(scene_cfg, density, self.config_path.parent)
+            gb = sl.render_gbuffer(sl.Scene((mesh,), make_camera(self.cfg, width, height)))
+            spans = sl.find_spans(gb)
+        except Exception as exc:  # a broken scene fails its runs, not the sweep
+            for run in runs:
+                self._record_failure(run, store, summary, bar, f"scene: {exc}")
+            return
+        context = {
+            "triangles": gb.triangles, "covered_px": gb.covered,
+            "mean_span_px": float(np.mean(spans.lengths())), "lights": len(self.lights),
+            "backend": sl.describe()["variant"],
+        }
+        mask = gb.to_numpy("valid")
+        references: dict[tuple, tuple[np.ndarray, Callable]] = {}
+        for run in runs:
+            bar.set_postfix_str(run_label(run))
+            try:
+                rows = self._run_one(run, gb, spans, mask, references, context)
+            except Exception as exc:
+                self._record_failure(run, store, summary, bar, f"{type(exc).__name__}: {exc}")
+                continue
+            store.append(rows)
+            summary.done += 1
+            bar.update(1)
+
+    def _shader(self, gb, spans, method: str, n: float, component: str, params: dict) -> Callable:
+        m = self.cfg.material
+        material = sl.Material(kd=m.kd, ks=m.ks, n=n, ka=m.ka)
+        return lambda: sl.shade_image(gb, spans, method, lights=self.lights, material=material,
+                                      component=component, **params)
+
+    def _run_one(self, run: Run, gb, spans, mask: np.ndarray, references: dict, context: dict) -> list[dict]:
+        ref_key = (run.n, run.component)
+        if ref_key not in references:
+            phong = self._shader(gb, spans, "phong", run.n, run.component, {})
+            result, _ = timing.measure(phong, counter=self.counter)
+            references[ref_key] = (result.to_numpy(gb), phong)
+        ref_image, phong = references[ref_key]
+        shade = self._shader(gb, spans, run.method, run.n, run.component, run.params)
+        result, first = timing.measure(shade, counter=self.counter)
+        image = result.to_numpy(gb)
+        row_base = {
+            "scene": run.scene, "shape": run.shape, "density": run.density, "width": run.width,
+            "height": run.height, "method": run.method, "k": run.k, "approx": run.approx, "end": run.end,
+            "n": run.n, "component": run.component, **context,
+            "exact_evals_per_px": result.exact_evals_per_px, "compile_ms": first.compile_ms,
+            "kernels": first.kernels, "status": "ok", "error": "", "run_id": run.key,
+        }
+        t = self.cfg.timing
+        if t.enabled:
+            fns = {"run": shade} if run.method == "phong" else {"run": shade, "phong": phong}
+            stats = timing.compare(fns, warmup=t.warmup, repeats=t.repeats, counter=self.counter)
+            base = stats.get("phong", stats["run"])
+            row_base.update(time_ms=stats["run"].median_ms, time_ms_min=stats["run"].min_ms,
+                            time_ms_max=stats["run"].max_ms, wall_ms=stats["run"].wall_ms,
+                            time_ms_phong=base.median_ms, speedup=base.median_ms / stats["run"].median_ms)
+        rows = []
+        for ref in self.cfg.ref:
+            errors = metrics.error_metrics(image, ref_image, mask, threshold=self.cfg.threshold)
+            errors.pop("n_pixels")
+            rows.append({**row_base, "ref": ref, **errors})
+        if any(matches(run, s) for s in self.cfg.images.select):
+            save_run_images(self.out_dir / "images", run_file_stem(run), image, ref_image, mask,
+                            threshold=self.cfg.threshold, max_size=self.cfg.images.max_size)
+        return rows
+
+    def _record_failure(self, run: Run, store: ResultsStore, summary: SweepSummary, bar: tqdm, message: str) -> None:
+        store.append([{
+            "scene": run.scene, "shape": run.shape, "density": run.density, "width": run.width,
+            "height": run.height, "method": run.method, "k": run.k, "approx": run.approx, "end": run.end,
+            "n": run.n, "component": run.component, "ref": ",".join(self.cfg.ref), "status": "failed",
+            "error": message.replace("\n", " "), "run_id": run.key,
+        }])
+        summary.failed += 1
+        summary.failures.append(f"{run_label(run)}: {message}")
+        bar.update(1)
+
+
+def run_label(run: Run) -> str:
+    parts = [run.scene, f"d={run.density}" if run.density is not None else "", f"{run.width}x{run.height}",
+             run.method, f"k={run.k}" if run.k is not None else "", run.approx or "", run.end or "",
+             f"n={run.n:g}", run.component]
+    return " ".join(p for p in parts if p)
+
+
+def run_file_stem(run: Run) -> str:
+    return run_label(run).replace(" ", "_").replace("=", "").replace(".", "p")
+

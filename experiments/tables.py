@@ -1,0 +1,77 @@
+"""Error-versus-speed tables from a ``results.csv``."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pandas as pd
+from tabulate import tabulate
+
+FORMATS = ("md", "csv", "latex")
+DEFAULT_BY = ("ref", "component", "n")
+ROW_KEYS = ("scene", "density", "triangles", "width", "method", "k", "approx", "end")
+VALUE_COLUMNS = ("mean_rel_err", "p99_rel_err", "max_rel_err", "psnr", "exact_evals_per_px", "time_ms", "speedup")
+
+
+def load_results(path: str | Path) -> pd.DataFrame:
+    """The ok rows of a results file.
+
+    Raises:
+        FileNotFoundError: ``path`` does not exist.
+        ValueError: it is not a shadelab results file.
+    """
+    path = Path(path)
+    if not path.is_file():
+        raise FileNotFoundError(f"results file {str(path)!r} does not exist")
+    df = pd.read_csv(path, keep_default_na=True)
+    missing = {"method", "status", "mean_rel_err"} - set(df.columns)
+    if missing:
+        raise ValueError(f"{path} is not a shadelab results.csv (missing columns {sorted(missing)})")
+    return df[df["status"] == "ok"].copy()
+
+
+def check_axes(df: pd.DataFrame, by: list[str]) -> list[str]:
+    bad = [a for a in by if a not in df.columns]
+    if bad:
+        raise ValueError(f"--by {','.join(bad)}: not a column; allowed: {', '.join(df.columns)}")
+    return by
+
+
+def tables(df: pd.DataFrame, *, by: list[str] | tuple[str, ...] = DEFAULT_BY) -> list[tuple[str, pd.DataFrame]]:
+    """One (title, table) per combination of the ``by`` columns, rows by method and parameters."""
+    by = check_axes(df, list(by))
+    rows = [c for c in ROW_KEYS if c in df.columns and c not in by and df[c].notna().any()]
+    cols = [c for c in VALUE_COLUMNS if c in df.columns and df[c].notna().any()]
+    out = []
+    for key, part in (df.groupby(by, sort=True, dropna=False) if by else [((), df)]):
+        key = key if isinstance(key, tuple) else (key,)
+        title = ", ".join(f"{a} = {v:g}" if isinstance(v, float) else f"{a} = {v}" for a, v in zip(by, key))
+        table = part[rows + cols].sort_values(rows, na_position="first").reset_index(drop=True)
+        out.append((title or "all runs", table))
+    return out
+
+
+def _fmt(table: pd.DataFrame) -> pd.DataFrame:
+    table = table.copy()
+    for col in table.columns:
+        if col.endswith("_err"):
+            table[col] = table[col].map(lambda v: f"{v:.2e}")
+        elif col in ("time_ms", "psnr", "exact_evals_per_px", "speedup"):
+            table[col] = table[col].map(lambda v: f"{v:.3g}")
+    return table.fillna("")
+
+
+def render(df: pd.DataFrame, *, by: list[str] | tuple[str, ...] = DEFAULT_BY, fmt: str = "md") -> str:
+    """The tables as Markdown, CSV or LaTeX text."""
+    if fmt not in FORMATS:
+        raise ValueError(f"--format {fmt!r} is unknown; allowed: {', '.join(FORMATS)}")
+    parts = []
+    for title, table in tables(df, by=by):
+        shown = _fmt(table)
+        if fmt == "csv":
+            parts.append(f"# {title}\n" + shown.to_csv(index=False))
+        elif fmt == "latex":
+            parts.append(f"% {title}\n" + tabulate(shown, headers="keys", tablefmt="latex_booktabs", showindex=False))
+        else:
+            parts.append(f"### {title}\n\n" + tabulate(shown, headers="keys", tablefmt="github", showindex=False))
+    return "\n\n".join(parts) + "\n"
