@@ -215,4 +215,4 @@ def triangle_at_pixel(gb: GBuffer, prim_id: mi.UInt32, x: mi.UInt32, y: mi.UInt3
     t = dr.dot(e2, qvec) * inv_det
     p = ray(t)
     bary = mi.Vector3f(1.0 - b1 - b2, b1, b2)
-    return p, dr.normalize(ray.o - p), blend(gb.vertex_n, tri, bary, active)
+    return mi.Point3f(p), mi.Vector3f(dr.normalize(ray.o - p)), mi.Vector3f(blend(gb.vertex_n, tri, bary, active))

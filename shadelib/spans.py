@@ -8,7 +8,8 @@ numbers the spans, and compressing the start and end flags lists them in order.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
+from typing import Any
 
 import drjit as dr
 import mitsuba as mi
@@ -26,12 +27,15 @@ class Spans:
         length: Number of pixels in each span (>= 1).
         pixel_span: Span index of every pixel (0 for uncovered pixels; mask with ``valid``).
         pixel_offset: Offset ``x − x_start`` of every covered pixel within its span.
+        layouts: Segment layouts derived from the spans, cached by the methods that use
+            them (geometry, like the spans themselves: independent of lights and material).
     """
 
     start: mi.UInt32
     length: mi.UInt32
     pixel_span: mi.UInt32
     pixel_offset: mi.UInt32
+    layouts: dict[Any, Any] = field(default_factory=dict, repr=False)
 
     @property
     def count(self) -> int:

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 import shadelib as sl
-from shadelib.gbuffer import triangle_at_pixel
+from shadelib.gbuffer import pixel_rays, triangle_at_pixel
 
 from conftest import Frame, make_frame
 
@@ -23,12 +23,27 @@ def vertex_blend(frame: Frame, per_vertex: mi.Vector3f) -> np.ndarray:
 
 
 def unit(a: np.ndarray) -> np.ndarray:
+    a = np.asarray(a, dtype=np.float64)
     return a / np.linalg.norm(a, axis=-1, keepdims=True)
 
 
 def angle_deg(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Angles between rows of ``a`` and ``b`` in degrees (float64: float32 acos is too coarse)."""
     cos = np.clip(np.einsum("...i,...i->...", unit(a), unit(b)), -1.0, 1.0)
     return np.degrees(np.arccos(cos))
+
+
+def true_sphere_normals(frame: Frame) -> np.ndarray:
+    """Normal of the unit sphere where each covered pixel's ray meets it.
+
+    The ray runs from the eye along ``-v``; the polygonal sphere lies inside the unit
+    sphere, so every ray that hits the mesh hits the sphere (nearer root of |o + t d| = 1).
+    """
+    o = np.asarray(frame.gb.camera.origin, dtype=np.float64)
+    d = -unit(frame.np("v")[frame.valid])
+    b = d @ o
+    t = -b - np.sqrt(b * b - (o @ o - 1.0))
+    return o + t[:, None] * d
 
 
 @pytest.fixture(scope="module")
@@ -60,7 +75,8 @@ def test_shape_and_prim_ids_of_two_meshes(two_meshes: Frame) -> None:
     assert on_left.any() and (valid & ~on_left).any()
     assert np.all(shape[on_left] == 0) and np.all(shape[valid & ~on_left] == 1)
     assert np.all(prim[on_left] < left.triangles)
-    assert np.all((prim[valid & ~on_left] >= left.triangles) & (prim[valid] < left.triangles + right.triangles))
+    assert np.all(prim[valid & ~on_left] >= left.triangles)
+    assert np.all(prim[valid] < left.triangles + right.triangles)
     assert two_meshes.gb.triangles == left.triangles + right.triangles
 
 
@@ -79,12 +95,18 @@ def test_uncovered_pixels_are_zero(any_frame: Frame) -> None:
 
 
 def test_view_vector_and_depth_perspective(sphere: Frame) -> None:
-    p = sphere.np("p")[sphere.valid]
-    to_eye = np.asarray(sphere.gb.camera.origin) - p
-    assert np.allclose(sphere.np("v")[sphere.valid], unit(to_eye), atol=1e-5)
-    assert np.allclose(sphere.np("depth")[sphere.valid], np.linalg.norm(to_eye, axis=1), atol=1e-4)
-    # The visible side of the sphere faces the camera.
-    assert np.all(np.einsum("ni,ni->n", sphere.np("n_shading")[sphere.valid], unit(to_eye)) > -0.05)
+    gb, valid = sphere.gb, sphere.valid
+    p = sphere.np("p")[valid]
+    to_eye = np.asarray(gb.camera.origin) - p
+    assert np.allclose(sphere.np("v")[valid], unit(to_eye), atol=1e-5)
+    # depth is measured from the ray origin, which Mitsuba puts on the near clip plane.
+    ys, xs = np.nonzero(valid)
+    ray = pixel_rays(gb.sensor, gb.width, gb.height, mi.UInt32(xs), mi.UInt32(ys))
+    depth = sphere.np("depth")[valid][:, None]
+    assert np.abs(np.array(ray.o).T + depth * np.array(ray.d).T - p).max() < 1e-5
+    assert np.all(depth[:, 0] < np.linalg.norm(to_eye, axis=1))
+    # A closed convex mesh wound counter-clockwise shows only front faces.
+    assert np.all(np.einsum("ni,ni->n", sphere.np("n_face")[valid], unit(to_eye)) > 0.0)
 
 
 def test_view_vector_orthographic_is_the_axis(ortho_sphere: Frame) -> None:
@@ -115,22 +137,31 @@ def test_orthographic_barycentrics_are_screen_linear(ortho_sphere: Frame) -> Non
     assert worst_curvature(perspective) > 10 * 2e-5
 
 
-def test_shading_normals_converge_to_the_sphere(sphere_by_density: dict[int, Frame]) -> None:
-    worst = []
-    for density, frame in sphere_by_density.items():
+def test_shading_normal_is_radial_at_the_hit(sphere_by_density: dict[int, Frame]) -> None:
+    """The UV sphere's vertex normals are its unit vertex positions, so the barycentric
+    blend of normals is the blend of positions: N_shading = p / |p| at any density."""
+    for frame in sphere_by_density.values():
         p = frame.np("p")[frame.valid]
-        worst.append(angle_deg(frame.np("n_shading")[frame.valid], p).max())
+        assert angle_deg(frame.np("n_shading")[frame.valid], p).max() < 1e-3
+
+
+@pytest.mark.parametrize("field, last_max_deg", [("n_shading", 2.0), ("n_face", 2.5)])
+def test_normals_converge_to_the_true_sphere(sphere_by_density: dict[int, Frame], field: str,
+                                             last_max_deg: float) -> None:
+    """Against the normal of the smooth sphere along the same ray the error shrinks with density."""
+    worst = [angle_deg(f.np(field)[f.valid], true_sphere_normals(f)).max() for f in sphere_by_density.values()]
     assert all(a > b for a, b in zip(worst, worst[1:])), worst
-    assert worst[-1] < 0.5
+    assert worst[-1] < last_max_deg
 
 
 def test_triangle_at_pixel_reproduces_the_hit(any_frame: Frame) -> None:
     gb, valid = any_frame.gb, any_frame.valid
     ys, xs = np.nonzero(valid)
     p, v, n = triangle_at_pixel(gb, mi.UInt32(any_frame.prim[valid]), mi.UInt32(xs), mi.UInt32(ys))
-    assert np.abs(np.array(p).T - any_frame.np("p")[valid]).max() < 1e-5
-    assert np.abs(np.array(v).T - any_frame.np("v")[valid]).max() < 1e-5
-    assert np.abs(np.array(n).T - any_frame.np("n_blend")[valid]).max() < 1e-5
+    # float32 Moller-Trumbore against Mitsuba's own intersection, at depths up to ~4.
+    assert np.abs(np.array(p).T - any_frame.np("p")[valid]).max() < 5e-5
+    assert np.abs(np.array(v).T - any_frame.np("v")[valid]).max() < 5e-5
+    assert np.abs(np.array(n).T - any_frame.np("n_blend")[valid]).max() < 5e-5
 
 
 def test_triangle_at_pixel_extends_the_plane(ortho_sphere: Frame) -> None:

@@ -32,10 +32,10 @@ import drjit as dr
 import mitsuba as mi
 
 from ..gbuffer import GBuffer
-from ..scene import Light, Material
+from ..scene import Light, Material, PointLight
 from ..shading import LightTerms, apply_material, light_terms
 from ..spans import Spans
-from .layout import check_end, check_k, end_geometry, end_values, scatter_to_pixels, segment_layout
+from .layout import check_end, check_k, end_geometry, ends_at, pixel_segments, segment_layout
 from .registry import ShadingResult, register_method
 
 #: Polynomials of the paper for ``1 / sqrt(2 + z)``, coefficients in ascending powers of z.
@@ -68,11 +68,16 @@ def inv_sqrt_two_plus_z(z: mi.Float, approx: str | tuple[float, ...]) -> mi.Floa
     return result
 
 
-def _bisect(v: mi.UInt32, k: int, z: mi.Float, left: list, right: list, approx) -> list:
-    """Values at offset ``v`` of a 2^k segment by repeated halving of ``[left, right]``."""
+def bisect_at(v: mi.UInt32, k: int, z: mi.Float, left: list, right: list,
+              approx: str | tuple[float, ...]) -> list:
+    """Values at offset ``v`` of a 2^k segment by repeated halving of ``[left, right]``.
+
+    At level ``ℓ`` the interval holding v is halved, its midpoint taking
+    ``(a + b) · f(z_ℓ)``; the half holding v is kept and ``z_(ℓ+1) = (2 + z_ℓ) · f(z_ℓ)``.
+    After at most k levels v is a midpoint (or the left end, ``v = 0``).
+    """
     lo_off = mi.UInt32(0)
-    result = list(left)
-    lo, hi = list(left), list(right)
+    result, lo, hi = list(left), list(left), list(right)
     for level in range(k):
         f = inv_sqrt_two_plus_z(z, approx)
         mid = [(a + b) * f for a, b in zip(lo, hi)]
@@ -86,10 +91,6 @@ def _bisect(v: mi.UInt32, k: int, z: mi.Float, left: list, right: list, approx) 
     return result
 
 
-def _pack(n: mi.Vector3f, terms: LightTerms) -> list:
-    return [n, *terms.irradiance, *terms.n_dot_l, *terms.n_dot_h]
-
-
 def dichotomy(gb: GBuffer, spans: Spans, *, lights: tuple[Light, ...], material: Material, component: str,
               k: int = 2, approx: str | Sequence[float] = "linear", end: str = "extrapolate") -> ShadingResult:
     """Segments of 2^k pixels, exact at the end points, recursive bisection inside."""
@@ -100,20 +101,23 @@ def dichotomy(gb: GBuffer, spans: Spans, *, lights: tuple[Light, ...], material:
                          "pixels; allowed: extrapolate")
     layout = segment_layout(gb, spans, k, end)
     n, p, v = end_geometry(gb, layout)
-    at_pixels = [scatter_to_pixels(a, layout.end_pixels, gb.pixels) for a in _pack(n, light_terms(n, p, v, lights))]
-    at_tails = (_pack(layout.tail_n, light_terms(layout.tail_n, layout.tail_p, layout.tail_v, lights))
-                if layout.has_tails else [None] * len(at_pixels))
-    ends = [end_values(layout, spans, a, t, gb.valid) for a, t in zip(at_pixels, at_tails)]
-    (n_a, n_b), rest = ends[0], ends[1:]
+    terms = light_terms(n, p, v, lights)
+    # Only a point light's irradiance varies; a directional one stays a constant.
+    varies = [isinstance(light, PointLight) for light in lights]
+    dr.eval(n, terms.n_dot_l, terms.n_dot_h, [e for e, var in zip(terms.irradiance, varies) if var])
+
+    ps = pixel_segments(gb, layout)
+    n_a, n_b = ends_at(n, ps)
+    scalars = [ends_at(x, ps) for x in (*terms.n_dot_l, *terms.n_dot_h)]
+    values = bisect_at(ps.v, k, 2.0 * dr.dot(n_a, n_b), [a for a, _ in scalars], [b for _, b in scalars], approx)
+    t = mi.Float(ps.v) * (1.0 / (1 << k))
+    irradiance = []
+    for e, var in zip(terms.irradiance, varies):
+        e_a, e_b = ends_at(e, ps) if var else (e, e)
+        irradiance.append(dr.fma(e_b - e_a, t, e_a) if var else e)
     count = len(lights)
-    e_ends, scalar_ends = rest[:count], rest[count:]
-    t = mi.Float(layout.v) * (1.0 / (1 << k))
-    irr = [dr.fma(b - a, t, a) for a, b in e_ends]
-    scalars = _bisect(layout.v, k, 2.0 * dr.dot(n_a, n_b),
-                      [a for a, _ in scalar_ends], [b for _, b in scalar_ends], approx)
-    terms = LightTerms(irr, scalars[:count], scalars[count:])
-    colour = apply_material(terms, material, component)
-    return ShadingResult(dr.select(gb.valid, colour, 0.0), layout.exact_evals, gb.covered)
+    colour = apply_material(LightTerms(irradiance, values[:count], values[count:]), material, component)
+    return ShadingResult(dr.select(ps.active, colour, 0.0), layout.exact_evals, gb.covered)
 
 
 register_method("dichotomy", dichotomy, params=("k", "approx", "end"))

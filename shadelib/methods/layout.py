@@ -1,9 +1,11 @@
 """Digital segments of 2^k pixels along each span, shared by the paper's combined methods.
 
 A span of ``len`` pixels starting at ``x_0`` is cut from its left end into segments of
-``2^k`` pixels; segment ``j`` has end points at offsets ``j·2^k`` and ``(j+1)·2^k``.
-A covered pixel at offset ``o`` lies at ``v = o mod 2^k`` inside its segment. End points
-are shaded exactly; the inside is reconstructed by each method.
+``2^k`` pixels; segment ``j`` owns the pixels at offsets ``j·2^k … j·2^k + 2^k − 1``
+(clipped to the span) and has its end points at offsets ``j·2^k`` and ``(j+1)·2^k``. A
+pixel at offset ``v`` inside its segment is reconstructed from the two end points, which
+are shaded exactly. The right end of a segment is the left end of the next one, so each
+end point is shaded once.
 
 The last segment usually runs past the span's end. Two treatments (``end``):
 
@@ -11,6 +13,9 @@ The last segment usually runs past the span's end. Two treatments (``end``):
   the triangle's normal function evaluated at ``x_0 + (j+1)·2^k``, a pixel the triangle
   may not cover (``N_l + ΔN·2^k``).
 * ``"clamp"``: the right end point is the span's last pixel, and the segment is shorter.
+
+The layout is geometry: it depends on the G-buffer and k only, like the spans, so it is
+computed once and cached; methods time only the shading that uses it.
 """
 
 from __future__ import annotations
@@ -24,6 +29,7 @@ from ..gbuffer import GBuffer, triangle_at_pixel
 from ..spans import Spans
 
 ENDS = ("extrapolate", "clamp")
+NO_SEGMENT = 0xFFFFFFFF
 
 
 def check_k(k: object, width: int) -> int:
@@ -43,106 +49,138 @@ def check_end(end: object) -> str:
 
 @dataclass
 class SegmentLayout:
-    """Where every covered pixel sits in its segment, and which points are shaded exactly.
+    """The segments of every span, and the end points to shade exactly.
+
+    End points are numbered: ``0 … S−1`` are the segments' left ends (pixels of the
+    G-buffer), ``S … S+T−1`` the tails: right ends of last segments that lie beyond the
+    span (``extrapolate``) or at its last pixel (``clamp``).
 
     Attributes:
         k: Segment size exponent.
-        v: Offset of each pixel inside its segment, ``0 <= v < 2^k``.
-        left: Flat index of the pixel's left end point.
-        right_in_span: The right end point is a pixel of the span (else it is the span's tail).
-        length: Segment length the pixel interpolates over (``2^k``, or shorter if clamped).
-        end_pixels: Flat indices of all in-span end points (``v == 0``).
-        tail_spans: Spans whose last segment needs an extra end point (its "tail").
-        tail_n, tail_p, tail_v: Normal (unit), position and view vector at each tail
-            (``None`` when no span needs a tail).
+        end: Treatment of the last segment of a span.
+        left_px: Flat pixel index of each segment's left end (``S`` entries).
+        count: Pixels each segment owns, ``1 … 2^k``.
+        right: End-point index of each segment's right end.
+        inv_length: ``1 / length`` of the interval each segment interpolates over.
+        tail_n, tail_p, tail_v: Unit normal, position and **V** at each tail, or ``None``.
+        pixel_segment: Segment of every pixel (:data:`NO_SEGMENT` where uncovered).
     """
 
     k: int
-    v: mi.UInt32
-    left: mi.UInt32
-    right_in_span: mi.Bool
-    length: mi.UInt32
-    end_pixels: mi.UInt32
-    tail_spans: mi.UInt32
+    end: str
+    left_px: mi.UInt32
+    count: mi.UInt32
+    right: mi.UInt32
+    inv_length: mi.Float
     tail_n: mi.Vector3f | None
     tail_p: mi.Point3f | None
     tail_v: mi.Vector3f | None
+    pixel_segment: mi.UInt32
 
     @property
-    def has_tails(self) -> bool:
-        return self.tail_n is not None
+    def segments(self) -> int:
+        return dr.width(self.left_px)
+
+    @property
+    def tails(self) -> int:
+        return 0 if self.tail_n is None else dr.width(self.tail_n)
 
     @property
     def exact_evals(self) -> int:
-        return dr.width(self.end_pixels) + dr.width(self.tail_spans)
+        return self.segments + self.tails
 
 
 def segment_layout(gb: GBuffer, spans: Spans, k: int, end: str) -> SegmentLayout:
-    """Cut every span of ``gb`` into segments of ``2^k`` pixels (see the module docstring)."""
-    size = 1 << k
-    idx = dr.arange(mi.UInt32, gb.pixels)
-    offset = spans.pixel_offset
-    v = offset & (size - 1)
-    span_len = dr.gather(mi.UInt32, spans.length, spans.pixel_span, gb.valid)
-    seg_start = offset - v
-    right_in_span = seg_start + size <= span_len - 1
-    length = mi.UInt32(size)
-    if end == "clamp":
-        length = dr.select(right_in_span, size, dr.maximum(span_len - 1 - seg_start, 1))
+    """Cut every span of ``gb`` into segments of ``2^k`` pixels (cached on ``spans``)."""
+    key = ("segments", k, end)
+    if key not in spans.layouts:
+        spans.layouts[key] = _build_layout(gb, spans, k, end)
+    return spans.layouts[key]
 
-    last = spans.length - 1
-    tail_spans = dr.compress((last & (size - 1)) != 0)
-    tail_start = dr.gather(mi.UInt32, spans.start, tail_spans)
-    tail_last = dr.gather(mi.UInt32, last, tail_spans)
-    if dr.width(tail_spans) == 0:  # Dr.Jit cannot broadcast a literal to an empty array
-        tail_n = tail_p = tail_v = None
-    elif end == "clamp":
-        pixel = tail_start + tail_last
-        tail_n = dr.gather(mi.Vector3f, gb.n_shading, pixel)
-        tail_p = dr.gather(mi.Point3f, gb.p, pixel)
-        tail_v = dr.gather(mi.Vector3f, gb.v, pixel)
-    else:
-        x = tail_start % gb.width + ((tail_last >> k) << k) + size
-        prim = dr.gather(mi.UInt32, gb.prim_id, tail_start)
-        tail_p, tail_v, n = triangle_at_pixel(gb, prim, x, tail_start // gb.width)
-        tail_n = dr.normalize(n)
-    layout = SegmentLayout(
-        k=k, v=v, left=idx - v, right_in_span=right_in_span, length=length,
-        end_pixels=dr.compress(gb.valid & (v == 0)), tail_spans=tail_spans,
-        tail_n=tail_n, tail_p=tail_p, tail_v=tail_v,
-    )
-    dr.eval(layout.v, layout.left, layout.right_in_span, layout.length, layout.end_pixels, tail_n, tail_p, tail_v)
+
+def _build_layout(gb: GBuffer, spans: Spans, k: int, end: str) -> SegmentLayout:
+    size = 1 << k
+    left_px = dr.compress(gb.valid & ((spans.pixel_offset & (size - 1)) == 0))
+    offset = dr.gather(mi.UInt32, spans.pixel_offset, left_px)
+    span_len = dr.gather(mi.UInt32, spans.length, dr.gather(mi.UInt32, spans.pixel_span, left_px))
+    count = dr.minimum(span_len - offset, size)
+    is_last = offset + size > span_len - 1
+    has_tail = is_last & (count > 1)
+    segments = dr.width(left_px)
+    tail_rank = dr.prefix_sum(mi.UInt32(has_tail))
+    seg = dr.arange(mi.UInt32, segments)
+    right = dr.select(is_last, dr.select(has_tail, segments + tail_rank, seg), seg + 1)
+    inv_length = mi.Float(1.0 / size)
+    if end == "clamp":
+        inv_length = dr.select(has_tail, dr.rcp(mi.Float(count - 1)), inv_length)
+
+    tail_seg = dr.compress(has_tail)
+    tail_n = tail_p = tail_v = None
+    if dr.width(tail_seg):  # Dr.Jit cannot broadcast a literal to an empty array
+        tail_left = dr.gather(mi.UInt32, left_px, tail_seg)
+        if end == "clamp":
+            pixel = tail_left + dr.gather(mi.UInt32, count, tail_seg) - 1
+            tail_n = dr.gather(mi.Vector3f, gb.n_shading, pixel)
+            tail_p = dr.gather(mi.Point3f, gb.p, pixel)
+            tail_v = dr.gather(mi.Vector3f, gb.v, pixel)
+        else:
+            prim = dr.gather(mi.UInt32, gb.prim_id, tail_left)
+            tail_p, tail_v, n = triangle_at_pixel(gb, prim, tail_left % gb.width + size, tail_left // gb.width)
+            tail_n = dr.normalize(n)
+    # Segments are numbered in pixel order, so a running count of left ends numbers them.
+    is_left = gb.valid & ((spans.pixel_offset & (size - 1)) == 0)
+    pixel_segment = dr.select(gb.valid, dr.cumsum(mi.UInt32(is_left)) - 1, NO_SEGMENT)
+    layout = SegmentLayout(k=k, end=end, left_px=left_px, count=count, right=right,
+                           inv_length=mi.Float(inv_length), tail_n=tail_n, tail_p=tail_p, tail_v=tail_v,
+                           pixel_segment=pixel_segment)
+    dr.eval(layout.left_px, layout.count, layout.right, layout.inv_length, tail_n, tail_p, tail_v,
+            layout.pixel_segment)
     return layout
 
 
 def end_geometry(gb: GBuffer, layout: SegmentLayout) -> tuple[mi.Vector3f, mi.Point3f, mi.Vector3f]:
-    """Unit normal, position and **V** at the in-span end points."""
-    i = layout.end_pixels
-    return (dr.gather(mi.Vector3f, gb.n_shading, i), dr.gather(mi.Point3f, gb.p, i),
-            dr.gather(mi.Vector3f, gb.v, i))
+    """Unit normal, position and **V** at every end point (segment left ends, then tails).
 
-
-def scatter_to_pixels(values, pixels: mi.UInt32, size: int):
-    """A per-pixel buffer holding ``values`` at ``pixels`` (zero elsewhere)."""
-    out = dr.zeros(type(values), size)
-    dr.scatter(out, values, pixels)
-    return out
-
-
-def end_values(layout: SegmentLayout, spans: Spans, at_pixels, at_tails, valid: mi.Bool):
-    """The values at each pixel's left and right end points.
-
-    Args:
-        at_pixels: A per-pixel buffer filled at the in-span end points.
-        at_tails: Values at the tails, one per entry of ``layout.tail_spans``, or ``None``
-            when there are no tails.
+    The left ends are read from the G-buffer inside the caller's kernel, so reading them
+    counts in the method's time.
     """
-    size = 1 << layout.k
-    tp = type(at_pixels)
-    left = dr.gather(tp, at_pixels, layout.left, valid)
-    right = dr.gather(tp, at_pixels, layout.left + size, valid & layout.right_in_span)
-    if at_tails is not None:
-        tails = scatter_to_pixels(at_tails, layout.tail_spans, spans.count)
-        right = dr.select(layout.right_in_span, right,
-                          dr.gather(tp, tails, spans.pixel_span, valid & ~layout.right_in_span))
-    return left, right
+    e = dr.arange(mi.UInt32, layout.exact_evals)
+    is_left = e < layout.segments
+    px = dr.gather(mi.UInt32, layout.left_px, e, is_left)
+    n = dr.gather(mi.Vector3f, gb.n_shading, px, is_left)
+    p = dr.gather(mi.Point3f, gb.p, px, is_left)
+    v = dr.gather(mi.Vector3f, gb.v, px, is_left)
+    if layout.tails:
+        t, is_tail = e - layout.segments, ~is_left
+        n = dr.select(is_left, n, dr.gather(mi.Vector3f, layout.tail_n, t, is_tail))
+        p = dr.select(is_left, p, dr.gather(mi.Point3f, layout.tail_p, t, is_tail))
+        v = dr.select(is_left, v, dr.gather(mi.Vector3f, layout.tail_v, t, is_tail))
+    return n, p, v
+
+
+@dataclass
+class PixelSegments:
+    """Each pixel's place in its segment: ``v``, and which end points bound it."""
+
+    active: mi.Bool
+    v: mi.UInt32
+    left: mi.UInt32
+    right: mi.UInt32
+    inv_length: mi.Float
+
+
+def pixel_segments(gb: GBuffer, layout: SegmentLayout) -> PixelSegments:
+    """Per pixel: its offset ``v`` in its segment and the end-point indices of both ends."""
+    seg = layout.pixel_segment
+    active = seg != NO_SEGMENT
+    v = dr.arange(mi.UInt32, gb.pixels) - dr.gather(mi.UInt32, layout.left_px, seg, active)
+    inv_length = layout.inv_length if dr.width(layout.inv_length) == 1 else dr.gather(
+        mi.Float, layout.inv_length, seg, active)
+    return PixelSegments(active=active, v=v, left=seg, right=dr.gather(mi.UInt32, layout.right, seg, active),
+                         inv_length=inv_length)
+
+
+def ends_at(values, ps: PixelSegments):
+    """The end-point ``values`` at each pixel's left and right end."""
+    tp = type(values)
+    return dr.gather(tp, values, ps.left, ps.active), dr.gather(tp, values, ps.right, ps.active)
