@@ -68,24 +68,27 @@ def inv_sqrt_two_plus_z(z: mi.Float, approx: str | tuple[float, ...]) -> mi.Floa
     return result
 
 
-def bisect_at(v: mi.UInt32, k: int, z: mi.Float, left: list, right: list,
-              approx: str | tuple[float, ...]) -> list:
-    """Values at offset ``v`` of a 2^k segment by repeated halving of ``[left, right]``.
+def bisection_weights(v: mi.UInt32, k: int, z: mi.Float,
+                      approx: str | tuple[float, ...]) -> tuple[mi.Float, mi.Float]:
+    """Weights ``(α, β)`` with ``value(v) = α · value(0) + β · value(2^k)`` under bisection.
 
-    At level ``ℓ`` the interval holding v is halved, its midpoint taking
-    ``(a + b) · f(z_ℓ)``; the half holding v is kept and ``z_(ℓ+1) = (2 + z_ℓ) · f(z_ℓ)``.
-    After at most k levels v is a midpoint (or the left end, ``v = 0``).
+    Halving is linear in the two end values, with factors that depend only on z, so one
+    walk over the weights serves every bisected scalar. At level ``ℓ`` the interval
+    holding v is halved, its midpoint taking ``(a + b) · f(z_ℓ)``; the half holding v is
+    kept and ``z_(ℓ+1) = (2 + z_ℓ) · f(z_ℓ)``. After at most k levels v is a midpoint (or
+    the left end, ``v = 0``).
     """
+    one, zero = mi.Float(1.0), mi.Float(0.0)
+    lo, hi, result = (one, zero), (zero, one), (one, zero)
     lo_off = mi.UInt32(0)
-    result, lo, hi = list(left), list(left), list(right)
     for level in range(k):
         f = inv_sqrt_two_plus_z(z, approx)
-        mid = [(a + b) * f for a, b in zip(lo, hi)]
+        mid = ((lo[0] + hi[0]) * f, (lo[1] + hi[1]) * f)
         m = lo_off + (1 << (k - 1 - level))
         hit, upper = v == m, v > m
-        result = [dr.select(hit, c, r) for c, r in zip(mid, result)]
-        lo = [dr.select(upper, c, a) for c, a in zip(mid, lo)]
-        hi = [dr.select(upper, b, c) for c, b in zip(mid, hi)]
+        result = tuple(dr.select(hit, c, r) for c, r in zip(mid, result))
+        lo = tuple(dr.select(upper, c, a) for c, a in zip(mid, lo))
+        hi = tuple(dr.select(upper, b, c) for c, b in zip(mid, hi))
         lo_off = dr.select(upper, m, lo_off)
         z = (2.0 + z) * f
     return result
@@ -105,18 +108,25 @@ def dichotomy(gb: GBuffer, spans: Spans, *, lights: tuple[Light, ...], material:
     # Only a point light's irradiance varies; a directional one stays a constant.
     varies = [isinstance(light, PointLight) for light in lights]
     dr.eval(n, terms.n_dot_l, terms.n_dot_h, [e for e, var in zip(terms.irradiance, varies) if var])
+    # z = 2 N_a·N_b of the segment whose left end is e (its right end is e + 1).
+    e = dr.arange(mi.UInt32, layout.end_points)
+    z_end = 2.0 * dr.dot(n, dr.gather(mi.Vector3f, n, dr.minimum(e + 1, layout.end_points - 1)))
 
     ps = pixel_segments(gb, layout)
-    n_a, n_b = ends_at(n, ps)
-    scalars = [ends_at(x, ps) for x in (*terms.n_dot_l, *terms.n_dot_h)]
-    values = bisect_at(ps.v, k, 2.0 * dr.dot(n_a, n_b), [a for a, _ in scalars], [b for _, b in scalars], approx)
-    t = mi.Float(ps.v) * (1.0 / (1 << k))
-    irradiance = []
-    for e, var in zip(terms.irradiance, varies):
-        e_a, e_b = ends_at(e, ps) if var else (e, e)
-        irradiance.append(dr.fma(e_b - e_a, t, e_a) if var else e)
-    count = len(lights)
-    colour = apply_material(LightTerms(irradiance, values[:count], values[count:]), material, component)
+    alpha, beta = bisection_weights(ps.v, k, dr.gather(mi.Float, z_end, ps.left, ps.active), approx)
+
+    def at_pixel(x, *, bisected: bool):
+        a, b = ends_at(x, ps)
+        if bisected:
+            return dr.fma(alpha, a, beta * b)
+        t = mi.Float(ps.v) * (1.0 / (1 << k))
+        return dr.fma(b - a, t, a)
+
+    colour = apply_material(LightTerms(
+        [at_pixel(x, bisected=False) if var else x for x, var in zip(terms.irradiance, varies)],
+        [at_pixel(x, bisected=True) for x in terms.n_dot_l],
+        [at_pixel(x, bisected=True) for x in terms.n_dot_h],
+    ), material, component)
     return ShadingResult(dr.select(ps.active, colour, 0.0), layout.exact_evals, gb.covered)
 
 

@@ -14,8 +14,14 @@ The last segment usually runs past the span's end. Two treatments (``end``):
   may not cover (``N_l + ΔN·2^k``).
 * ``"clamp"``: the right end point is the span's last pixel, and the segment is shorter.
 
-The layout is geometry: it depends on the G-buffer and k only, like the spans, so it is
-computed once and cached; methods time only the shading that uses it.
+End points are listed span by span, left to right, each span's extra right end (its
+"tail") right after its last segment's left end, so the right end of the segment whose
+left end is end point ``e`` is always ``e + 1``. Every end point is evaluated the way a
+scanline renderer does: from its triangle's normal function at the pixel centre (the
+pixel ray meets the triangle's plane; the vertex normals are blended there), which for a
+covered pixel is what the G-buffer holds, to float precision. The layout itself is
+geometry, like the spans: it depends on the G-buffer and k only, so it is computed once
+and cached, and methods time only the shading that uses it.
 """
 
 from __future__ import annotations
@@ -49,45 +55,39 @@ def check_end(end: object) -> str:
 
 @dataclass
 class SegmentLayout:
-    """The segments of every span, and the end points to shade exactly.
-
-    End points are numbered: ``0 … S−1`` are the segments' left ends (pixels of the
-    G-buffer), ``S … S+T−1`` the tails: right ends of last segments that lie beyond the
-    span (``extrapolate``) or at its last pixel (``clamp``).
+    """The segments of every span and the end points to shade exactly.
 
     Attributes:
         k: Segment size exponent.
         end: Treatment of the last segment of a span.
-        left_px: Flat pixel index of each segment's left end (``S`` entries).
-        count: Pixels each segment owns, ``1 … 2^k``.
-        right: End-point index of each segment's right end.
-        inv_length: ``1 / length`` of the interval each segment interpolates over.
-        tail_n, tail_p, tail_v: Unit normal, position and **V** at each tail, or ``None``.
-        pixel_segment: Segment of every pixel (:data:`NO_SEGMENT` where uncovered).
+        end_prim: Triangle of each end point.
+        end_x, end_y: Pixel of each end point (``end_x`` may lie beyond the span, or the
+            image, for an extrapolated tail).
+        end_is_tail: Whether each end point is a tail (for tests and statistics).
+        inv_length: Per end point, ``1 / length`` of the segment it is the left end of
+            (``2^-k`` except for clamped last segments; a scalar when all are ``2^-k``).
+        pixel_code: Per pixel ``(e << k) | v``: the segment's left end point ``e`` and the
+            pixel's offset ``v`` in it; :data:`NO_SEGMENT` for uncovered pixels.
+        segments: Number of segments.
     """
 
     k: int
     end: str
-    left_px: mi.UInt32
-    count: mi.UInt32
-    right: mi.UInt32
+    end_prim: mi.UInt32
+    end_x: mi.UInt32
+    end_y: mi.UInt32
+    end_is_tail: mi.Bool
     inv_length: mi.Float
-    tail_n: mi.Vector3f | None
-    tail_p: mi.Point3f | None
-    tail_v: mi.Vector3f | None
-    pixel_segment: mi.UInt32
+    pixel_code: mi.UInt32
+    segments: int
 
     @property
-    def segments(self) -> int:
-        return dr.width(self.left_px)
-
-    @property
-    def tails(self) -> int:
-        return 0 if self.tail_n is None else dr.width(self.tail_n)
+    def end_points(self) -> int:
+        return dr.width(self.end_prim)
 
     @property
     def exact_evals(self) -> int:
-        return self.segments + self.tails
+        return self.end_points
 
 
 def segment_layout(gb: GBuffer, spans: Spans, k: int, end: str) -> SegmentLayout:
@@ -100,67 +100,53 @@ def segment_layout(gb: GBuffer, spans: Spans, k: int, end: str) -> SegmentLayout
 
 def _build_layout(gb: GBuffer, spans: Spans, k: int, end: str) -> SegmentLayout:
     size = 1 << k
-    left_px = dr.compress(gb.valid & ((spans.pixel_offset & (size - 1)) == 0))
-    offset = dr.gather(mi.UInt32, spans.pixel_offset, left_px)
-    span_len = dr.gather(mi.UInt32, spans.length, dr.gather(mi.UInt32, spans.pixel_span, left_px))
-    count = dr.minimum(span_len - offset, size)
-    is_last = offset + size > span_len - 1
-    has_tail = is_last & (count > 1)
-    segments = dr.width(left_px)
-    tail_rank = dr.prefix_sum(mi.UInt32(has_tail))
-    seg = dr.arange(mi.UInt32, segments)
-    right = dr.select(is_last, dr.select(has_tail, segments + tail_rank, seg), seg + 1)
+    last = spans.length - 1
+    per_span = (last >> k) + 1
+    has_tail = (last & (size - 1)) != 0
+    ends_per_span = per_span + mi.UInt32(has_tail)
+    first_end = dr.prefix_sum(ends_per_span)
+    total = int(dr.sum(ends_per_span)[0])
+    if (total << k) >= NO_SEGMENT:
+        raise ValueError(f"k = {k} is too large for this image: segment codes overflow 32 bits")
+
+    # End point e belongs to span s = (number of spans starting at or before e) − 1.
+    e = dr.arange(mi.UInt32, total)
+    marks = dr.zeros(mi.UInt32, total)
+    dr.scatter(marks, 1, first_end)
+    span = dr.cumsum(marks) - 1
+    j = e - dr.gather(mi.UInt32, first_end, span)
+    span_last = dr.gather(mi.UInt32, last, span)
+    is_tail = j == dr.gather(mi.UInt32, per_span, span)
+    offset = dr.select(is_tail & (end == "clamp"), span_last, j << k)
+    start = dr.gather(mi.UInt32, spans.start, span)
     inv_length = mi.Float(1.0 / size)
     if end == "clamp":
-        inv_length = dr.select(has_tail, dr.rcp(mi.Float(count - 1)), inv_length)
+        next_is_tail = (j + 1 == dr.gather(mi.UInt32, per_span, span)) & dr.gather(mi.Bool, has_tail, span)
+        inv_length = dr.select(next_is_tail, dr.rcp(mi.Float(span_last - offset)), inv_length)
 
-    tail_seg = dr.compress(has_tail)
-    tail_n = tail_p = tail_v = None
-    if dr.width(tail_seg):  # Dr.Jit cannot broadcast a literal to an empty array
-        tail_left = dr.gather(mi.UInt32, left_px, tail_seg)
-        if end == "clamp":
-            pixel = tail_left + dr.gather(mi.UInt32, count, tail_seg) - 1
-            tail_n = dr.gather(mi.Vector3f, gb.n_shading, pixel)
-            tail_p = dr.gather(mi.Point3f, gb.p, pixel)
-            tail_v = dr.gather(mi.Vector3f, gb.v, pixel)
-        else:
-            prim = dr.gather(mi.UInt32, gb.prim_id, tail_left)
-            tail_p, tail_v, n = triangle_at_pixel(gb, prim, tail_left % gb.width + size, tail_left // gb.width)
-            tail_n = dr.normalize(n)
-    # Segments are numbered in pixel order, so a running count of left ends numbers them.
-    is_left = gb.valid & ((spans.pixel_offset & (size - 1)) == 0)
-    pixel_segment = dr.select(gb.valid, dr.cumsum(mi.UInt32(is_left)) - 1, NO_SEGMENT)
-    layout = SegmentLayout(k=k, end=end, left_px=left_px, count=count, right=right,
-                           inv_length=mi.Float(inv_length), tail_n=tail_n, tail_p=tail_p, tail_v=tail_v,
-                           pixel_segment=pixel_segment)
-    dr.eval(layout.left_px, layout.count, layout.right, layout.inv_length, tail_n, tail_p, tail_v,
-            layout.pixel_segment)
+    covered = gb.valid
+    v = spans.pixel_offset & (size - 1)
+    seg_end = dr.gather(mi.UInt32, first_end, spans.pixel_span, covered) + (spans.pixel_offset >> k)
+    layout = SegmentLayout(
+        k=k, end=end, end_prim=dr.gather(mi.UInt32, gb.prim_id, start),
+        end_x=start % gb.width + offset, end_y=start // gb.width, end_is_tail=is_tail,
+        inv_length=inv_length, pixel_code=dr.select(covered, (seg_end << k) | v, NO_SEGMENT),
+        segments=int(dr.sum(per_span)[0]),
+    )
+    dr.eval(layout.end_prim, layout.end_x, layout.end_y, layout.end_is_tail, layout.inv_length,
+            layout.pixel_code)
     return layout
 
 
 def end_geometry(gb: GBuffer, layout: SegmentLayout) -> tuple[mi.Vector3f, mi.Point3f, mi.Vector3f]:
-    """Unit normal, position and **V** at every end point (segment left ends, then tails).
-
-    The left ends are read from the G-buffer inside the caller's kernel, so reading them
-    counts in the method's time.
-    """
-    e = dr.arange(mi.UInt32, layout.exact_evals)
-    is_left = e < layout.segments
-    px = dr.gather(mi.UInt32, layout.left_px, e, is_left)
-    n = dr.gather(mi.Vector3f, gb.n_shading, px, is_left)
-    p = dr.gather(mi.Point3f, gb.p, px, is_left)
-    v = dr.gather(mi.Vector3f, gb.v, px, is_left)
-    if layout.tails:
-        t, is_tail = e - layout.segments, ~is_left
-        n = dr.select(is_left, n, dr.gather(mi.Vector3f, layout.tail_n, t, is_tail))
-        p = dr.select(is_left, p, dr.gather(mi.Point3f, layout.tail_p, t, is_tail))
-        v = dr.select(is_left, v, dr.gather(mi.Vector3f, layout.tail_v, t, is_tail))
-    return n, p, v
+    """Unit normal, position and **V** at every end point, from its triangle's normal function."""
+    p, v, n = triangle_at_pixel(gb, layout.end_prim, layout.end_x, layout.end_y)
+    return dr.normalize(n), p, v
 
 
 @dataclass
 class PixelSegments:
-    """Each pixel's place in its segment: ``v``, and which end points bound it."""
+    """Each pixel's place in its segment: ``v``, and the end points that bound it."""
 
     active: mi.Bool
     v: mi.UInt32
@@ -170,14 +156,14 @@ class PixelSegments:
 
 
 def pixel_segments(gb: GBuffer, layout: SegmentLayout) -> PixelSegments:
-    """Per pixel: its offset ``v`` in its segment and the end-point indices of both ends."""
-    seg = layout.pixel_segment
-    active = seg != NO_SEGMENT
-    v = dr.arange(mi.UInt32, gb.pixels) - dr.gather(mi.UInt32, layout.left_px, seg, active)
+    """Per pixel: its offset ``v`` in its segment and the indices of both end points."""
+    code = layout.pixel_code
+    active = code != NO_SEGMENT
+    left = code >> layout.k
     inv_length = layout.inv_length if dr.width(layout.inv_length) == 1 else dr.gather(
-        mi.Float, layout.inv_length, seg, active)
-    return PixelSegments(active=active, v=v, left=seg, right=dr.gather(mi.UInt32, layout.right, seg, active),
-                         inv_length=inv_length)
+        mi.Float, layout.inv_length, left, active)
+    return PixelSegments(active=active, v=code & ((1 << layout.k) - 1), left=left,
+                         right=dr.minimum(left + 1, layout.end_points - 1), inv_length=inv_length)
 
 
 def ends_at(values, ps: PixelSegments):

@@ -7,8 +7,8 @@ segment of length 2^k takes
 
 (a shift instead of a division in the paper). ``k = 0`` is per-pixel Phong; ``k = 1``
 puts the mean of the two ends at each segment's midpoint. Two kernels: the end points
-are shaded in a compact list (the G-buffer is read only there), then every pixel blends
-its two end colours.
+are evaluated and shaded as a compact list, then every pixel blends its two end colours
+(reading only its segment code from memory).
 """
 
 from __future__ import annotations
