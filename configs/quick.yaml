@@ -3,7 +3,7 @@
 name: quick
 description: Sphere at two mesh densities; all paper methods for k = 1..3 and two exponents.
 backend: llvm_ad_rgb            # llvm_ad_rgb (CPU) or cuda_ad_rgb (GPU)
-image: {width: 256, height: 256}
+image: {width: 512, height: 512}
 camera:
   origin: [0.0, 0.0, 4.0]
   target: [0.0, 0.0, 0.0]
@@ -23,7 +23,7 @@ sweep:
   end: [extrapolate]            # last segment of a span: extrapolate (paper) | clamp
   component: [both]             # diffuse | specular | both
 ref: [phong]
-timing: {warmup: 1, repeats: 5}
+timing: {warmup: 2, repeats: 10}
 images:
   select:                       # runs matching an entry get PNG + EXR + error heat map
     - {density: 16, n: 50, k: 3}

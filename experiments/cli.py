@@ -68,12 +68,16 @@ def cmd_run(args: argparse.Namespace) -> int:
               file=sys.stderr)
         return EXIT_USAGE
     if args.dry_run:
-        axes = {name: sorted({str(getattr(r, name)) for r in sweep.runs}) for name in
+        def ordered(values: set) -> list[str]:
+            return [("-" if v is None else f"{v:g}" if isinstance(v, float) else str(v)) for v in
+                    sorted(values, key=lambda v: (v is None, isinstance(v, str), v if v is not None else 0))]
+
+        axes = {name: ordered({getattr(r, name) for r in sweep.runs}) for name in
                 ("scene", "density", "width", "height", "method", "component", "n", "k", "approx", "end")}
         print(f"{cfg.name}: {len(sweep.runs)} runs in {len(groups(sweep.runs))} G-buffer groups"
               f" ({len(sweep.all_runs)} before --only), references: {', '.join(cfg.ref)}")
         for name, values in axes.items():
-            print(f"  {name:>9}: {', '.join(v if v != 'None' else '-' for v in values)}")
+            print(f"  {name:>9}: {', '.join(values)}")
         print(f"  estimated time: about {estimate_seconds(cfg, sweep.runs):.0f} s (rough)")
         if args.verbose:
             for run in sweep.runs:
@@ -100,12 +104,27 @@ def cmd_table(args: argparse.Namespace) -> int:
 
     df = load_results(args.results)
     by = [a for a in args.by.split(",") if a] if args.by is not None else list(DEFAULT_BY)
-    text = render(df, by=by, fmt=args.format)
-    if args.output:
+    columns = [c for c in args.columns.split(',') if c] if args.columns else None
+    text = render(df, by=by, fmt=args.format, columns=columns)
+    if args.into:
+        replace_between_markers(Path(args.into), args.marker, text)
+    elif args.output:
         Path(args.output).write_text(text)
     else:
         print(text, end="")
     return EXIT_OK
+
+
+def replace_between_markers(path: Path, marker: str, text: str) -> None:
+    """Put ``text`` between ``<!-- MARKER:start -->`` and ``<!-- MARKER:end -->`` in ``path``."""
+    start, end = f"<!-- {marker}:start -->", f"<!-- {marker}:end -->"
+    if not path.is_file():
+        raise UsageError(f"--into {path}: file does not exist")
+    content = path.read_text()
+    if start not in content or end not in content:
+        raise UsageError(f"--into {path}: markers {start} and {end} not found")
+    head, rest = content.split(start, 1)
+    path.write_text(head + start + "\n" + text + rest[rest.index(end):])
 
 
 def cmd_plot(args: argparse.Namespace) -> int:
@@ -140,6 +159,9 @@ def build_parser() -> argparse.ArgumentParser:
     table.add_argument("--by", help="comma-separated columns to split tables by (default ref,component,n; '' for one)")
     table.add_argument("--format", default="md", choices=("md", "csv", "latex"))
     table.add_argument("--output", "-o", help="write to this file instead of stdout")
+    table.add_argument("--into", help="replace the text between <!-- MARKER:start/end --> in this file")
+    table.add_argument("--marker", default="table", help="marker name for --into (default: table)")
+    table.add_argument("--columns", help="comma-separated value columns to show (default: errors and speed)")
     table.set_defaults(func=cmd_table)
 
     plot = sub.add_parser("plot", help="plots from an existing results.csv (renders nothing)")

@@ -8,9 +8,10 @@ import matplotlib
 
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
 import pandas as pd  # noqa: E402
 
-KINDS = ("pareto", "k", "density")
+KINDS = ("pareto", "k", "density", "strip")
 METRIC_LABELS = {
     "mean_rel_err": "mean relative error",
     "p99_rel_err": "99th-percentile relative error",
@@ -36,6 +37,7 @@ def _prepare(df: pd.DataFrame) -> pd.DataFrame:
 
 
 def _slices(df: pd.DataFrame):
+    df = df[df["method"] != df["ref"]]  # a reference against itself has no error to plot
     for (ref, component, n), part in df.groupby(["ref", "component", "n"], sort=True):
         yield f"ref={ref}, {component}, n={n:g}", f"{ref}_{component}_n{n:g}", part
 
@@ -111,6 +113,44 @@ def error_vs_density(df: pd.DataFrame, out: Path, metric: str = "mean_rel_err") 
     return paths
 
 
+def strip(df: pd.DataFrame, out: Path, metric: str = "mean_rel_err") -> list[Path]:
+    """The saved images of one scene side by side, each titled with its error (``strip_*.png``).
+
+    Reads ``images/<stem>.exr`` beside the results; one strip per scene, density, n and
+    component, in the order flat, gouraud, phong, segment, dichotomy.
+    """
+    from shadelib import io
+
+    images = out.parent / "images"
+    if "image" not in df or df["image"].isna().all() or not images.is_dir():
+        return []
+    order = {"flat": 0, "gouraud": 1, "phong": 2, "segment": 3, "dichotomy": 4}
+    df = _prepare(df[df["image"].notna()])
+    paths = []
+    keys = ["ref", "scene", "density", "n", "component"]
+    for key, part in df.groupby(keys, dropna=False, sort=True):
+        part = part.assign(order=part["method"].map(order).fillna(9)).sort_values(["order", "k"])
+        part = part.drop_duplicates("image")
+        fig, axes = plt.subplots(1, len(part), figsize=(2.4 * len(part), 2.9), squeeze=False)
+        for ax, (_, row) in zip(axes[0], part.iterrows()):
+            channels = io.read_exr(images / f"{row['image']}.exr")
+            rgb = io.srgb_encode(np.stack([channels[c] for c in "RGB"], axis=-1))
+            ax.imshow(rgb)
+            label = row["variant"] + (f" k={int(row['k'])}" if pd.notna(row["k"]) else "")
+            ax.set_title(f"{label}\n{METRIC_LABELS[metric].replace('relative', 'rel.')}: {row[metric]:.2e}",
+                         fontsize=7)
+            ax.set_axis_off()
+        ref, scene, density, n, component = key
+        title = f"{scene}" + (f" density {density:g}" if pd.notna(density) else "") + f", n={n:g}, {component}"
+        fig.suptitle(f"{title} (errors against {ref})", fontsize=8)
+        fig.tight_layout()
+        stem = f"strip_{scene}" + (f"_d{density:g}" if pd.notna(density) else "") + f"_n{n:g}_{component}_{ref}"
+        fig.savefig(out / f"{stem}.png", dpi=110)
+        plt.close(fig)
+        paths.append(out / f"{stem}.png")
+    return paths
+
+
 def write_plots(df: pd.DataFrame, out: Path, *, kinds: tuple[str, ...] = KINDS,
                 metric: str = "mean_rel_err") -> list[Path]:
     """All requested plot kinds into ``out``; returns the files written."""
@@ -120,5 +160,5 @@ def write_plots(df: pd.DataFrame, out: Path, *, kinds: tuple[str, ...] = KINDS,
     if metric not in METRIC_LABELS:
         raise ValueError(f"--metric {metric!r}: unknown; allowed: {', '.join(METRIC_LABELS)}")
     out.mkdir(parents=True, exist_ok=True)
-    makers = {"pareto": pareto, "k": error_vs_k, "density": error_vs_density}
+    makers = {"pareto": pareto, "k": error_vs_k, "density": error_vs_density, "strip": strip}
     return [p for kind in kinds for p in makers[kind](df, out, metric)]

@@ -186,14 +186,15 @@ class Sweep:
             row_base.update(time_ms=stats["run"].median_ms, time_ms_min=stats["run"].min_ms,
                             time_ms_max=stats["run"].max_ms, wall_ms=stats["run"].wall_ms,
                             time_ms_phong=base.median_ms, speedup=base.median_ms / stats["run"].median_ms)
+        if any(matches(run, s) for s in self.cfg.images.select):
+            row_base["image"] = run_file_stem(run)
+            save_run_images(self.out_dir / "images", row_base["image"], image, ref_image, mask,
+                            threshold=self.cfg.threshold, max_size=self.cfg.images.max_size)
         rows = []
         for ref in self.cfg.ref:
             errors = metrics.error_metrics(image, ref_image, mask, threshold=self.cfg.threshold)
             errors.pop("n_pixels")
             rows.append({**row_base, "ref": ref, **errors})
-        if any(matches(run, s) for s in self.cfg.images.select):
-            save_run_images(self.out_dir / "images", run_file_stem(run), image, ref_image, mask,
-                            threshold=self.cfg.threshold, max_size=self.cfg.images.max_size)
         return rows
 
     def _record_failure(self, run: Run, store: ResultsStore, summary: SweepSummary, bar: tqdm, message: str) -> None:

@@ -19,8 +19,8 @@ COLUMNS = (
     "scene", "shape", "density", "triangles", "width", "height", "method", "k", "approx", "end", "n",
     "component", "lights", "ref", "max_rel_err", "mean_rel_err", "p99_rel_err", "max_abs_err", "rmse", "psnr",
     "n_rel_excluded", "covered_px", "mean_span_px", "time_ms", "time_ms_min", "time_ms_max", "wall_ms",
-    "compile_ms", "kernels", "time_ms_phong", "speedup", "exact_evals_per_px", "backend", "status", "error",
-    "run_id",
+    "compile_ms", "kernels", "time_ms_phong", "speedup", "exact_evals_per_px", "backend", "image", "status",
+    "error", "run_id",
 )
 
 

@@ -33,22 +33,30 @@ def load_results(path: str | Path) -> pd.DataFrame:
 def check_axes(df: pd.DataFrame, by: list[str]) -> list[str]:
     bad = [a for a in by if a not in df.columns]
     if bad:
-        raise ValueError(f"--by {','.join(bad)}: not a column; allowed: {', '.join(df.columns)}")
+        raise ValueError(f"{','.join(bad)}: not a column of the results; allowed: {', '.join(df.columns)}")
     return by
 
 
-def tables(df: pd.DataFrame, *, by: list[str] | tuple[str, ...] = DEFAULT_BY) -> list[tuple[str, pd.DataFrame]]:
+def tables(df: pd.DataFrame, *, by: list[str] | tuple[str, ...] = DEFAULT_BY,
+           columns: list[str] | None = None) -> list[tuple[str, pd.DataFrame]]:
     """One (title, table) per combination of the ``by`` columns, rows by method and parameters."""
     by = check_axes(df, list(by))
     rows = [c for c in ROW_KEYS if c in df.columns and c not in by and df[c].notna().any()]
-    cols = [c for c in VALUE_COLUMNS if c in df.columns and df[c].notna().any()]
+    cols = check_axes(df, columns) if columns else [c for c in VALUE_COLUMNS if c in df.columns and df[c].notna().any()]
     out = []
     for key, part in (df.groupby(by, sort=True, dropna=False) if by else [((), df)]):
         key = key if isinstance(key, tuple) else (key,)
         title = ", ".join(f"{a} = {v:g}" if isinstance(v, float) else f"{a} = {v}" for a, v in zip(by, key))
-        table = part[rows + cols].sort_values(rows, na_position="first").reset_index(drop=True)
+        table = part[rows + cols].sort_values(rows, na_position="first", key=_sort_key).reset_index(drop=True)
         out.append((title or "all runs", table))
     return out
+
+
+METHOD_ORDER = {"flat": 0, "gouraud": 1, "phong": 2, "segment": 3, "dichotomy": 4}
+
+
+def _sort_key(column: pd.Series) -> pd.Series:
+    return column.map(lambda m: METHOD_ORDER.get(m, 99)) if column.name == "method" else column
 
 
 def _fmt(table: pd.DataFrame) -> pd.DataFrame:
@@ -61,12 +69,13 @@ def _fmt(table: pd.DataFrame) -> pd.DataFrame:
     return table.fillna("")
 
 
-def render(df: pd.DataFrame, *, by: list[str] | tuple[str, ...] = DEFAULT_BY, fmt: str = "md") -> str:
+def render(df: pd.DataFrame, *, by: list[str] | tuple[str, ...] = DEFAULT_BY, fmt: str = "md",
+           columns: list[str] | None = None) -> str:
     """The tables as Markdown, CSV or LaTeX text."""
     if fmt not in FORMATS:
         raise ValueError(f"--format {fmt!r} is unknown; allowed: {', '.join(FORMATS)}")
     parts = []
-    for title, table in tables(df, by=by):
+    for title, table in tables(df, by=by, columns=columns):
         shown = _fmt(table)
         if fmt == "csv":
             parts.append(f"# {title}\n" + shown.to_csv(index=False))

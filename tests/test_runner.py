@@ -152,7 +152,8 @@ def test_table_and_plots_written(sweep_done) -> None:
     out = sweep_done["out"]
     table = (out / "table.md").read_text()
     assert "### ref = phong, component = both, n = 10" in table
-    assert "| method" in table.replace("|  method", "| method") or "method" in table.splitlines()[2]
+    header = table.splitlines()[2]
+    assert header.startswith("|") and all(c in header for c in ("method", "k", "mean_rel_err", "speedup"))
     for method in ("flat", "gouraud", "phong", "segment", "dichotomy"):
         assert f" {method} " in table
     plots = sorted(p.name for p in (out / "plots").glob("*.png"))
@@ -210,10 +211,22 @@ def test_no_temporary_files_left(sweep_done) -> None:
 def test_rerun_without_resume_keeps_a_backup(tmp_path: Path, sweep_done) -> None:
     out = tmp_path / "out"
     shutil.copytree(sweep_done["out"], out)
-    config = write_config(tmp_path, {**TINY, "sweep": {"method": ["phong"], "n": [10]}, "images": {}})
+    config = write_config(tmp_path, {**TINY, "sweep": {"method": ["phong", "segment"], "k": [1], "n": [10]},
+                                     "images": {}})
     assert run_cli(str(config), "--out", str(out)) == 0
-    assert len(read_rows(out / "results.csv")) == 2
+    assert len(read_rows(out / "results.csv")) == 4
     assert len(read_rows(out / "results.csv.prev")) == 14
+
+
+@pytest.mark.xfail(reason="BUG: a sweep without segment/dichotomy runs crashes in write_reports: "
+                          "plots.error_vs_k -> _prepare (plots.py:34) assigns df.apply(...) of an empty frame "
+                          "(a DataFrame) to one column, ValueError", raises=ValueError, strict=True)
+def test_sweep_of_baselines_only_writes_reports(tmp_path: Path) -> None:
+    config = write_config(tmp_path, {**TINY, "sweep": {"method": ["flat", "phong"], "n": [10]}, "images": {}})
+    out = tmp_path / "out"
+    assert run_cli(str(config), "--out", str(out)) == 0
+    assert len(read_rows(out / "results.csv")) == 4
+    assert (out / "table.md").is_file()
 
 
 def test_only_runs_selected(tmp_path: Path) -> None:
