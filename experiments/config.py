@@ -85,7 +85,7 @@ class MaterialCfg(_Strict):
 
 class SweepCfg(_Strict):
     method: list[MethodName] = Field(min_length=1)
-    k: list[Annotated[int, Field(ge=0, le=13)]] = [2]
+    k: list[Annotated[int, Field(ge=0, le=13, strict=True)]] = [2]
     n: list[Annotated[float, Field(gt=0)]] | None = None
     approx: list[Approx] = ["linear"]
     end: list[End] = ["extrapolate"]
@@ -122,13 +122,22 @@ class Config(_Strict):
     images: ImagesCfg = ImagesCfg()
 
 
+_TYPE_TAGS = {"int", "float", "str", "bool"}
+_TAG_PREFIXES = ("function-", "literal[", "tuple[", "list[", "dict[", "constrained-", "lax-", "strict-")
+
+
+def _is_union_tag(part: str) -> bool:
+    """Pydantic names the branch of a union in the error location; users never typed it."""
+    return part in _TYPE_TAGS or part.startswith(_TAG_PREFIXES)
+
+
 def key_path(loc: tuple[Any, ...]) -> str:
     """``('sweep', 'k', 2)`` → ``sweep.k[2]``."""
     out = ""
     for part in loc:
         if isinstance(part, int):
             out += f"[{part}]"
-        elif not str(part).startswith(("function-", "literal[", "tuple[", "list[", "int", "float")):
+        elif not _is_union_tag(str(part)):
             out += ("." if out else "") + str(part)
     return out or "(top level)"
 
@@ -152,9 +161,21 @@ def _message(error: dict[str, Any]) -> str:
     msg = error["msg"]
     if error["type"] == "extra_forbidden":
         return f"unknown key; allowed: {_allowed_keys(error['loc'])}"
+    if error["type"] == "value_error":
+        return msg.removeprefix("Value error, ")
     if error["type"] != "missing" and not isinstance(error["input"], (dict, list)):
         msg += f" (got {error['input']!r})"
     return msg
+
+
+def _problems(exc: ValidationError) -> list[tuple[str, str]]:
+    """One (key path, message) per key: the branches of a union are merged into one message."""
+    merged: dict[str, list[str]] = {}
+    for error in exc.errors():
+        messages = merged.setdefault(key_path(error["loc"]), [])
+        if (text := _message(error)) not in messages:
+            messages.append(text)
+    return [(key, " or ".join(messages)) for key, messages in merged.items()]
 
 
 def _semantic_problems(cfg: Config, base: Path) -> list[tuple[str, str]]:
@@ -204,6 +225,11 @@ def _semantic_problems(cfg: Config, base: Path) -> list[tuple[str, str]]:
         if isinstance(approx, list) and not 1 <= len(approx) <= 8:
             problems.append((f"sweep.approx[{j}]", "a custom approximation needs 1 to 8 coefficients "
                              "(ascending powers of z)"))
+    run_fields = ("scene", "shape", "density", "width", "height", "method", "component", "n", "k", "approx", "end")
+    for j, selector in enumerate(cfg.images.select):
+        for key in selector:
+            if key not in run_fields:
+                problems.append((f"images.select[{j}].{key}", f"unknown run field; allowed: {', '.join(run_fields)}"))
     if "clamp" in cfg.sweep.end and cfg.sweep.method == ["dichotomy"]:
         problems.append(("sweep.end", "end 'clamp' does not apply to dichotomy (allowed: extrapolate)"))
     seen: set[str] = set()
@@ -226,6 +252,10 @@ def _semantic_problems(cfg: Config, base: Path) -> list[tuple[str, str]]:
 def load_config(path: str | Path) -> tuple[Config, dict[str, Any]]:
     """Read and validate a config file.
 
+    Validation runs in two passes: the schema (types, ranges, unknown keys) first, then,
+    once the schema holds, the checks that span several keys (mesh files, k against the
+    image width, zip lengths, light fields). Each pass reports all of its problems.
+
     Returns:
         The validated config and the raw mapping as given.
 
@@ -244,7 +274,7 @@ def load_config(path: str | Path) -> tuple[Config, dict[str, Any]]:
     try:
         cfg = Config.model_validate(raw)
     except ValidationError as exc:
-        raise ConfigError([f"{path}: {key_path(e['loc'])}: {_message(e)}" for e in exc.errors()]) from exc
+        raise ConfigError([f"{path}: {key}: {msg}" for key, msg in _problems(exc)]) from exc
     problems = _semantic_problems(cfg, path.parent)
     if problems:
         raise ConfigError([f"{path}: {key}: {msg}" for key, msg in problems])

@@ -32,7 +32,7 @@ def variant(row: pd.Series) -> str:
 
 def _prepare(df: pd.DataFrame) -> pd.DataFrame:
     df = df.copy()
-    df["variant"] = df.apply(variant, axis=1)
+    df["variant"] = [variant(row) for _, row in df.iterrows()]
     return df
 
 
@@ -100,7 +100,7 @@ def error_vs_density(df: pd.DataFrame, out: Path, metric: str = "mean_rel_err") 
     df = _prepare(df)
     if df["triangles"].nunique() < 2:
         return paths
-    df["line"] = df.apply(lambda r: r["variant"] + (f" k={int(r['k'])}" if pd.notna(r["k"]) else ""), axis=1)
+    df["line"] = [r["variant"] + (f" k={int(r['k'])}" if pd.notna(r["k"]) else "") for _, r in df.iterrows()]
     for title, stem, part in _slices(df):
         for scene, sub_scene in part.groupby("scene", sort=True):
             fig, ax = plt.subplots(figsize=(6, 4.5))

@@ -90,6 +90,7 @@ class Sweep:
         if not self.resume and results.exists():
             results.replace(out / "results.csv.prev")  # one level of backup, never silently lost
         store = ResultsStore(results, resume=self.resume)
+        store.flush()  # a valid (maybe header-only) CSV exists from the start
         done = store.done()
         todo = [r for r in self.runs if r.key not in done]
         started = now()

@@ -28,7 +28,10 @@ def atomic_write_text(path: Path, text: str) -> None:
     """Replace ``path`` by ``text`` in one rename."""
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    umask = os.umask(0)
+    os.umask(umask)
     try:
+        os.fchmod(fd, 0o666 & ~umask)  # mkstemp makes owner-only files; results are for everyone
         with os.fdopen(fd, "w", newline="") as f:
             f.write(text)
             f.flush()

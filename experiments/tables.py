@@ -66,7 +66,7 @@ def _fmt(table: pd.DataFrame) -> pd.DataFrame:
             table[col] = table[col].map(lambda v: f"{v:.2e}")
         elif col in ("time_ms", "psnr", "exact_evals_per_px", "speedup"):
             table[col] = table[col].map(lambda v: f"{v:.3g}")
-    return table.fillna("")
+    return table.astype(object).where(table.notna(), "")
 
 
 def render(df: pd.DataFrame, *, by: list[str] | tuple[str, ...] = DEFAULT_BY, fmt: str = "md",

@@ -66,6 +66,12 @@ class Frame:
         return result.to_numpy(self.gb), result
 
 
+def unit(a: np.ndarray) -> np.ndarray:
+    """Rows of ``a`` scaled to unit length, in float64."""
+    a = np.asarray(a, dtype=np.float64)
+    return a / np.linalg.norm(a, axis=-1, keepdims=True)
+
+
 def make_frame(mesh: sl.TriangleMesh | tuple[sl.TriangleMesh, ...], camera: sl.Camera) -> Frame:
     gb = sl.render_gbuffer(sl.Scene(mesh, camera))
     return Frame(mesh, gb, sl.find_spans(gb))

@@ -10,7 +10,7 @@ import pytest
 import shadelib as sl
 from shadelib.gbuffer import pixel_rays, triangle_at_pixel
 
-from conftest import Frame, make_frame
+from conftest import Frame, make_frame, unit
 
 
 def vertex_blend(frame: Frame, per_vertex: mi.Vector3f) -> np.ndarray:
@@ -20,11 +20,6 @@ def vertex_blend(frame: Frame, per_vertex: mi.Vector3f) -> np.ndarray:
     corners = values[faces[frame.prim[frame.valid]]]  # (N, 3 corners, 3)
     bary = frame.np("bary")[frame.valid].astype(np.float64)
     return np.einsum("nc,nci->ni", bary, corners)
-
-
-def unit(a: np.ndarray) -> np.ndarray:
-    a = np.asarray(a, dtype=np.float64)
-    return a / np.linalg.norm(a, axis=-1, keepdims=True)
 
 
 def angle_deg(a: np.ndarray, b: np.ndarray) -> np.ndarray:
@@ -56,15 +51,19 @@ def two_meshes() -> Frame:
     return make_frame(meshes, sl.Camera(width=96, height=64))
 
 
-def test_barycentrics_reproduce_hit_position(any_frame: Frame) -> None:
-    p = any_frame.np("p")[any_frame.valid]
-    assert np.abs(vertex_blend(any_frame, any_frame.gb.vertex_p) - p).max() < 1e-5
-    bary = any_frame.np("bary")[any_frame.valid]
+def assert_barycentrics_reproduce_hit(frame: Frame) -> None:
+    p = frame.np("p")[frame.valid]
+    assert np.abs(vertex_blend(frame, frame.gb.vertex_p) - p).max() < 1e-5
+    bary = frame.np("bary")[frame.valid]
     assert bary.min() > -1e-5 and np.allclose(bary.sum(axis=1), 1.0, atol=1e-6)
 
 
+def test_barycentrics_reproduce_hit_position(any_frame: Frame) -> None:
+    assert_barycentrics_reproduce_hit(any_frame)
+
+
 def test_barycentrics_reproduce_hit_position_with_two_meshes(two_meshes: Frame) -> None:
-    test_barycentrics_reproduce_hit_position(two_meshes)
+    assert_barycentrics_reproduce_hit(two_meshes)
 
 
 def test_shape_and_prim_ids_of_two_meshes(two_meshes: Frame) -> None:
@@ -155,6 +154,9 @@ def test_normals_converge_to_the_true_sphere(sphere_by_density: dict[int, Frame]
 
 
 def test_triangle_at_pixel_reproduces_the_hit(any_frame: Frame) -> None:
+    """At covered pixels the triangle's plane and normal function, which the segment
+    methods evaluate at their end points (and beyond the span for extrapolated tails),
+    give the G-buffer's p, V and n_blend."""
     gb, valid = any_frame.gb, any_frame.valid
     ys, xs = np.nonzero(valid)
     p, v, n = triangle_at_pixel(gb, mi.UInt32(any_frame.prim[valid]), mi.UInt32(xs), mi.UInt32(ys))
@@ -198,3 +200,15 @@ def test_gbuffer_sizes(sphere: Frame, torus_frame: Frame) -> None:
     rows = torus_frame.valid[torus_frame.gb.height // 2]
     changes = np.count_nonzero(np.diff(rows.astype(int)))
     assert changes == 4
+
+
+def test_cancelling_normals_are_rejected() -> None:
+    """A triangle whose vertex normals sum to zero at a covered pixel gives NaN Phong normals."""
+    positions = np.array([[-1.0, -1.0, 0.0], [1.0, -1.0, 0.0], [0.0, 1.0, 0.0]])
+    normals = np.array([[0.0, 0.0, 1.0], [0.0, 0.0, 1.0], [0.0, 0.0, -1.0]])
+    # n_blend = (b0 + b1 − b2) ẑ vanishes on the line b2 = 1/2, i.e. y = 0: pixel row centres
+    # fall on y = 0 for an odd image height.
+    mesh = sl.TriangleMesh("cancel", positions, normals, np.array([[0, 1, 2]]))
+    camera = sl.Camera(width=33, height=33, projection="orthographic", ortho_scale=1.5)
+    with pytest.raises(ValueError, match="NaN shading normals"):
+        sl.render_gbuffer(sl.Scene(mesh, camera))

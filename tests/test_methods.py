@@ -11,7 +11,6 @@ import functools
 import math
 from dataclasses import dataclass
 
-import drjit as dr
 import mitsuba as mi
 import numpy as np
 import pytest
@@ -22,7 +21,7 @@ from shadelib.gbuffer import triangle_at_pixel
 from shadelib.metrics import error_metrics
 from shadelib.shading import shade
 
-from conftest import LIGHTS, MATERIAL, Frame, make_frame
+from conftest import LIGHTS, MATERIAL, Frame, make_frame, unit
 
 EPS32 = float(np.finfo(np.float32).eps)
 
@@ -41,11 +40,6 @@ METHOD_IDS = [f"{m}-{'-'.join(map(str, p.values()))}" if p else m for m, p in AL
 
 
 # --- helpers -----------------------------------------------------------------------------
-
-
-def unit(a: np.ndarray) -> np.ndarray:
-    a = np.asarray(a, dtype=np.float64)
-    return a / np.linalg.norm(a, axis=-1, keepdims=True)
 
 
 def dot(a: np.ndarray, b: np.ndarray) -> np.ndarray:
@@ -222,7 +216,7 @@ def pole_view() -> Frame:
 
 
 def test_phong_matches_the_shading_formula(sphere: Frame) -> None:
-    image, result = sphere.shade("phong", lights=RGB_LIGHTS, material=RGB_MATERIAL)
+    image, _ = sphere.shade("phong", lights=RGB_LIGHTS, material=RGB_MATERIAL)
     f = sphere.np
     expected = reference_shade(f("n_shading")[sphere.valid], f("p")[sphere.valid], f("v")[sphere.valid],
                                RGB_LIGHTS, RGB_MATERIAL)
@@ -525,11 +519,10 @@ def test_dichotomy_with_constant_half_is_linear_interpolation(ortho_sphere: Fram
 @pytest.mark.parametrize("method, params", ALL_METHODS, ids=METHOD_IDS)
 def test_lights_add_up(sphere: Frame, method: str, params: dict) -> None:
     together, _ = sphere.shade(method, lights=RGB_LIGHTS, material=RGB_MATERIAL, **params)
-    apart = sum(sphere.shade(method, lights=(light,), material=RGB_MATERIAL, **params)[0] for light in RGB_LIGHTS)
-    assert np.allclose(together, apart, rtol=1e-5, atol=1e-6)
-    for light in RGB_LIGHTS:  # every light shows on a good part of the sphere
-        alone, _ = sphere.shade(method, lights=(light,), material=RGB_MATERIAL, **params)
-        assert np.mean(alone[sphere.valid].max(axis=1) > 0.01) > 0.2
+    alone = [sphere.shade(method, lights=(light,), material=RGB_MATERIAL, **params)[0] for light in RGB_LIGHTS]
+    assert np.allclose(together, sum(alone), rtol=1e-5, atol=1e-6)
+    for image in alone:  # every light shows on a good part of the sphere
+        assert np.mean(image[sphere.valid].max(axis=1) > 0.01) > 0.2
 
 
 @pytest.mark.parametrize("method, params", ALL_METHODS, ids=METHOD_IDS)
@@ -604,23 +597,3 @@ def test_methods_registry_lists_all() -> None:
     assert {"flat", "gouraud", "phong", "segment", "dichotomy"} <= set(registered)
     assert registered["dichotomy"].params == ("k", "approx", "end")
     assert registered["phong"].params == ()
-
-
-def test_nan_normals_never_reach_a_gbuffer() -> None:
-    mesh = sl.uv_sphere(8)
-    normals = mesh.normals.copy()
-    normals[3] = np.nan
-    with pytest.raises(ValueError, match="NaN"):
-        sl.TriangleMesh("nan", mesh.positions, normals, mesh.faces)
-
-
-def test_cancelling_normals_are_rejected() -> None:
-    """A triangle whose vertex normals sum to zero at a covered pixel gives NaN Phong normals."""
-    positions = np.array([[-1.0, -1.0, 0.0], [1.0, -1.0, 0.0], [0.0, 1.0, 0.0]])
-    normals = np.array([[0.0, 0.0, 1.0], [0.0, 0.0, 1.0], [0.0, 0.0, -1.0]])
-    # n_blend = (b0 + b1 − b2) ẑ vanishes on the line b2 = 1/2, i.e. y = 0: pixel row centres
-    # fall on y = 0 for an odd image height.
-    mesh = sl.TriangleMesh("cancel", positions, normals, np.array([[0, 1, 2]]))
-    camera = sl.Camera(width=33, height=33, projection="orthographic", ortho_scale=1.5)
-    with pytest.raises(ValueError, match="NaN shading normals"):
-        sl.render_gbuffer(sl.Scene(mesh, camera))

@@ -201,6 +201,9 @@ def test_images_only_for_selected_runs(sweep_done) -> None:
     assert got == want
     for name in got:
         assert (sweep_done["out"] / "images" / name).stat().st_size > 0
+    rows = read_rows(sweep_done["out"] / "results.csv")
+    if "image" in rows[0]:  # the results name each run's image stem, and only for those runs
+        assert {r["run_id"]: r["image"] for r in rows if r["image"]} == {r.key: run_file_stem(r) for r in selected}
 
 
 def test_no_temporary_files_left(sweep_done) -> None:
@@ -218,9 +221,6 @@ def test_rerun_without_resume_keeps_a_backup(tmp_path: Path, sweep_done) -> None
     assert len(read_rows(out / "results.csv.prev")) == 14
 
 
-@pytest.mark.xfail(reason="BUG: a sweep without segment/dichotomy runs crashes in write_reports: "
-                          "plots.error_vs_k -> _prepare (plots.py:34) assigns df.apply(...) of an empty frame "
-                          "(a DataFrame) to one column, ValueError", raises=ValueError, strict=True)
 def test_sweep_of_baselines_only_writes_reports(tmp_path: Path) -> None:
     config = write_config(tmp_path, {**TINY, "sweep": {"method": ["flat", "phong"], "n": [10]}, "images": {}})
     out = tmp_path / "out"
@@ -314,6 +314,21 @@ def test_interrupt_then_resume_matches_uninterrupted(tmp_path: Path, monkeypatch
     for col in ("method", "k", "approx", "end", "n", "density", "status"):
         pd.testing.assert_series_equal(resumed[col], full[col], check_names=False)
     assert (out / "table.md").is_file()
+
+
+def test_interrupt_before_first_run_leaves_empty_valid_csv(tmp_path: Path, monkeypatch, capsys) -> None:
+    config = write_config(tmp_path, {**TINY, "images": {}})
+    out = tmp_path / "out"
+
+    def interrupted(self, *args, **kwargs):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(Sweep, "_run_one", interrupted)
+    assert run_cli(str(config), "--out", str(out)) == 130
+    assert "results.csv" in capsys.readouterr().err
+    with (out / "results.csv").open(newline="") as f:
+        reader = csv.DictReader(f)
+        assert list(reader) == [] and reader.fieldnames == list(COLUMNS)
 
 
 def test_resume_of_a_complete_sweep_computes_nothing(tmp_path: Path, monkeypatch, sweep_done) -> None:
@@ -456,3 +471,15 @@ def test_store_resume_keeps_ok_rows_only(tmp_path: Path) -> None:
     assert {r["status"] for r in read_rows(path)} == {"ok"}
     assert ResultsStore(path, resume=False).done() == set()
     assert ResultsStore(tmp_path / "absent.csv", resume=True).done() == set()
+
+
+def test_store_file_has_normal_permissions(tmp_path: Path) -> None:
+    umask = os.umask(0)
+    os.umask(umask)
+    if umask & 0o044 == 0o044:
+        pytest.skip("umask hides group/other read bits anyway")
+    normal = tmp_path / "normal.txt"
+    normal.write_text("x")
+    path = tmp_path / "results.csv"
+    ResultsStore(path, resume=False).append([row(0)])
+    assert oct(path.stat().st_mode & 0o777) == oct(normal.stat().st_mode & 0o777)
