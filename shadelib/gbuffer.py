@@ -26,7 +26,8 @@ class GBuffer:
         width, height: Image size in pixels.
         valid: Coverage mask.
         p: Hit position.
-        v: Unit vector from the hit towards the camera (the paper's **V**).
+        v: Unit vector from the hit towards the camera (the paper's **V**), ``−d`` of the
+            pixel ray.
         n_blend: Barycentric blend of the vertex normals, before normalisation.
         n_shading: ``n_blend`` normalised (Phong's normal).
         n_face: Geometric (flat) face normal.
@@ -166,7 +167,7 @@ def render_gbuffer(scene: Scene) -> GBuffer:
 
     gb = GBuffer(
         width=cam.width, height=cam.height, camera=cam, sensor=sensor, valid=valid,
-        p=masked(mi.Point3f, si.p), v=masked(mi.Vector3f, dr.normalize(ray.o - si.p)),
+        p=masked(mi.Point3f, si.p), v=masked(mi.Vector3f, -ray.d),
         n_blend=masked(mi.Vector3f, n_blend), n_shading=masked(mi.Vector3f, dr.normalize(n_blend)),
         n_face=masked(mi.Vector3f, si.n), shape_id=shape_id, prim_id=prim_id,
         bary=masked(mi.Vector3f, bary), depth=masked(mi.Float, si.t),
@@ -215,4 +216,4 @@ def triangle_at_pixel(gb: GBuffer, prim_id: mi.UInt32, x: mi.UInt32, y: mi.UInt3
     t = dr.dot(e2, qvec) * inv_det
     p = ray(t)
     bary = mi.Vector3f(1.0 - b1 - b2, b1, b2)
-    return mi.Point3f(p), mi.Vector3f(dr.normalize(ray.o - p)), mi.Vector3f(blend(gb.vertex_n, tri, bary, active))
+    return mi.Point3f(p), mi.Vector3f(-ray.d), mi.Vector3f(blend(gb.vertex_n, tri, bary, active))

@@ -88,21 +88,6 @@ def assert_float_close(actual: np.ndarray, expected: np.ndarray, ulps: float = 8
     assert worst <= ulps * EPS32, f"differs by {worst / EPS32:.1f} ulps"
 
 
-#: triangle_at_pixel reproduces the G-buffer's p, V and n_blend to this (test_gbuffer.py).
-TRIANGLE_TOL = 5e-5
-
-
-def end_point_tolerance(material: sl.Material = MATERIAL, irradiance: float = 1.0) -> float:
-    """How far an end point evaluated from its triangle's plane may shade from Phong.
-
-    Its p, V and blended N agree with the G-buffer within TRIANGLE_TOL; normalising N
-    (|n_blend| ≥ 0.9 on these meshes) and the half vector (|L + V| ≥ 1 for the lights
-    used) at most double that each, so N·L and N·H move by at most 4·TRIANGLE_TOL, and
-    the colour, E (k_d x + k_s y^n) with x, y ≤ 1, by at most E (k_d + n k_s) times that.
-    """
-    return irradiance * (max(material.kd) + material.n * max(material.ks)) * 4 * TRIANGLE_TOL
-
-
 @dataclass
 class Layout:
     """Where each covered pixel (``np.nonzero(valid)`` order) sits in its digital segment."""
@@ -303,13 +288,6 @@ def test_flat_shades_the_centroid_with_the_face_normal(sphere: Frame) -> None:
 # --- segment (combined method A) ---------------------------------------------------------
 
 
-END_POINT_BUG = (
-    "BUG: methods/layout.py end_geometry() evaluates every end point with triangle_at_pixel "
-    "(a float32 re-intersection of the pixel ray with the triangle's plane) instead of "
-    "reading gb.n_shading / gb.p / gb.v for end points that are covered pixels, so end "
-    "points differ from Phong by ~1e-6..1e-5 and k = 0 is not exactly Phong")
-
-
 def end_pixel_colours(frame: Frame, method: str, k: int, **params) -> tuple[np.ndarray, np.ndarray]:
     """The method's colours at the in-span end points (v = 0) and Phong's there."""
     image, phong = (covered(frame, frame.shade(m, **p)[0]) for m, p in ((method, {"k": k, **params}), ("phong", {})))
@@ -321,12 +299,11 @@ def end_pixel_colours(frame: Frame, method: str, k: int, **params) -> tuple[np.n
                                             ("dichotomy", {"approx": "exact"}), ("dichotomy", {})])
 @pytest.mark.parametrize("k", [0, 3])
 def test_end_points_are_phong(any_frame: Frame, method: str, params: dict, k: int) -> None:
-    """k = 0 makes every pixel an end point; for any k, end points are shaded exactly."""
+    """k = 0 makes every pixel an end point; for any k, end points are Phong exactly."""
     image, phong = end_pixel_colours(any_frame, method, k, **params)
-    assert np.abs(image - phong).max() <= end_point_tolerance()
+    assert np.array_equal(image, phong)
 
 
-@pytest.mark.xfail(strict=True, reason=END_POINT_BUG)
 @pytest.mark.parametrize("method", ["segment", "dichotomy"])
 def test_k0_is_exactly_phong(sphere: Frame, method: str) -> None:
     assert np.array_equal(sphere.shade(method, k=0)[0], sphere.shade("phong")[0])
@@ -373,14 +350,11 @@ def clamped_last_pixels(frame: Frame, k: int) -> tuple[np.ndarray, np.ndarray]:
 
 
 @pytest.mark.parametrize("k", [2, 3, 4])
-def test_segment_clamp_ends_each_span_near_phong(any_frame: Frame, k: int) -> None:
+def test_segment_clamp_ends_each_span_with_phong(any_frame: Frame, k: int) -> None:
     image, phong = clamped_last_pixels(any_frame, k)
-    assert np.abs(image - phong).max() <= end_point_tolerance()
+    assert np.array_equal(image, phong)
 
 
-@pytest.mark.xfail(strict=True, reason=(
-    END_POINT_BUG + "; and segment.py blends fma(right - left, v * inv_length, left), which at "
-    "v = length (a clamped span's last pixel) rounds (right - left) + left, not right"))
 def test_segment_clamp_ends_each_span_with_phong_exactly(sphere: Frame, ortho_sphere: Frame,
                                                          torus_frame: Frame) -> None:
     for frame in (sphere, ortho_sphere, torus_frame):
@@ -400,7 +374,7 @@ def test_segment_ends_differ_only_in_last_segments(sphere: Frame) -> None:
 
 def test_segment_error_grows_with_k(sphere: Frame) -> None:
     errors = [mean_rel_err(sphere, "segment", k=k) for k in (0, 1, 2, 3, 4)]
-    assert errors[0] < 1e-5  # k = 0 is Phong (up to the end-point evaluation, see END_POINT_BUG)
+    assert errors[0] == 0.0  # k = 0 is Phong
     assert all(a < b for a, b in zip(errors, errors[1:])), errors
 
 

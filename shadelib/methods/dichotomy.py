@@ -33,9 +33,9 @@ import mitsuba as mi
 
 from ..gbuffer import GBuffer
 from ..scene import Light, Material, PointLight
-from ..shading import LightTerms, apply_material, light_terms
+from ..shading import LightTerms, apply_material, irradiance, light_terms
 from ..spans import Spans
-from .layout import check_end, check_k, end_geometry, ends_at, pixel_segments, segment_layout
+from .layout import check_end, check_k, end_point_values, ends_at, pixel_segments, segment_layout
 from .registry import ShadingResult, register_method
 
 #: Polynomials of the paper for ``1 / sqrt(2 + z)``, coefficients in ascending powers of z.
@@ -103,11 +103,18 @@ def dichotomy(gb: GBuffer, spans: Spans, *, lights: tuple[Light, ...], material:
         raise ValueError("end 'clamp' does not apply to dichotomy: bisection needs segments of exactly 2^k "
                          "pixels; allowed: extrapolate")
     layout = segment_layout(gb, spans, k, end)
-    n, p, v = end_geometry(gb, layout)
-    terms = light_terms(n, p, v, lights)
     # Only a point light's irradiance varies; a directional one stays a constant.
     varies = [isinstance(light, PointLight) for light in lights]
-    dr.eval(n, terms.n_dot_l, terms.n_dot_h, [e for e, var in zip(terms.irradiance, varies) if var])
+    count = len(lights)
+
+    def evaluate(n, p, v):
+        t = light_terms(n, p, v, lights)
+        return (n, *t.n_dot_l, *t.n_dot_h, *(e for e, var in zip(t.irradiance, varies) if var))
+
+    n, *values = end_point_values(gb, layout, evaluate)
+    varying = iter(values[2 * count:])
+    terms = LightTerms([next(varying) if var else irradiance(mi.Point3f(0.0), light)
+                        for light, var in zip(lights, varies)], values[:count], values[count:2 * count])
     # z = 2 N_a·N_b of the segment whose left end is e (its right end is e + 1).
     e = dr.arange(mi.UInt32, layout.end_points)
     z_end = 2.0 * dr.dot(n, dr.gather(mi.Vector3f, n, dr.minimum(e + 1, layout.end_points - 1)))

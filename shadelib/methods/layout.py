@@ -16,16 +16,17 @@ The last segment usually runs past the span's end. Two treatments (``end``):
 
 End points are listed span by span, left to right, each span's extra right end (its
 "tail") right after its last segment's left end, so the right end of the segment whose
-left end is end point ``e`` is always ``e + 1``. Every end point is evaluated the way a
-scanline renderer does: from its triangle's normal function at the pixel centre (the
-pixel ray meets the triangle's plane; the vertex normals are blended there), which for a
-covered pixel is what the G-buffer holds, to float precision. The layout itself is
+left end is end point ``e`` is always ``e + 1``. Covered end points are read from the
+G-buffer (so k = 0 is Phong exactly); an extrapolated tail is evaluated from its
+triangle's normal function (the pixel ray meets the triangle's plane, the vertex normals
+are blended there). The layout itself is
 geometry, like the spans: it depends on the G-buffer and k only, so it is computed once
 and cached, and methods time only the shading that uses it.
 """
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import drjit as dr
@@ -66,6 +67,8 @@ class SegmentLayout:
         end_is_tail: Whether each end point is a tail (for tests and statistics).
         inv_length: Per end point, ``1 / length`` of the segment it is the left end of
             (``2^-k`` except for clamped last segments; a scalar when all are ``2^-k``).
+        covered_ends: End points at covered pixels (read from the G-buffer).
+        extrapolated_ends: Tails beyond their span (``end="extrapolate"`` only).
         pixel_code: Per pixel ``(e << k) | v``: the segment's left end point ``e`` and the
             pixel's offset ``v`` in it; :data:`NO_SEGMENT` for uncovered pixels.
         segments: Number of segments.
@@ -78,6 +81,8 @@ class SegmentLayout:
     end_y: mi.UInt32
     end_is_tail: mi.Bool
     inv_length: mi.Float
+    covered_ends: mi.UInt32
+    extrapolated_ends: mi.UInt32
     pixel_code: mi.UInt32
     segments: int
 
@@ -124,13 +129,15 @@ def _build_layout(gb: GBuffer, spans: Spans, k: int, end: str) -> SegmentLayout:
         next_is_tail = (j + 1 == dr.gather(mi.UInt32, per_span, span)) & dr.gather(mi.Bool, has_tail, span)
         inv_length = dr.select(next_is_tail, dr.rcp(mi.Float(span_last - offset)), inv_length)
 
+    extrapolated = is_tail & (end == "extrapolate")
     covered = gb.valid
     v = spans.pixel_offset & (size - 1)
     seg_end = dr.gather(mi.UInt32, first_end, spans.pixel_span, covered) + (spans.pixel_offset >> k)
     layout = SegmentLayout(
         k=k, end=end, end_prim=dr.gather(mi.UInt32, gb.prim_id, start),
         end_x=start % gb.width + offset, end_y=start // gb.width, end_is_tail=is_tail,
-        inv_length=inv_length, pixel_code=dr.select(covered, (seg_end << k) | v, NO_SEGMENT),
+        inv_length=inv_length, covered_ends=dr.compress(~extrapolated),
+        extrapolated_ends=dr.compress(extrapolated), pixel_code=dr.select(covered, (seg_end << k) | v, NO_SEGMENT),
         segments=int(dr.sum(per_span)[0]),
     )
     dr.eval(layout.end_prim, layout.end_x, layout.end_y, layout.end_is_tail, layout.inv_length,
@@ -138,10 +145,33 @@ def _build_layout(gb: GBuffer, spans: Spans, k: int, end: str) -> SegmentLayout:
     return layout
 
 
-def end_geometry(gb: GBuffer, layout: SegmentLayout) -> tuple[mi.Vector3f, mi.Point3f, mi.Vector3f]:
-    """Unit normal, position and **V** at every end point, from its triangle's normal function."""
-    p, v, n = triangle_at_pixel(gb, layout.end_prim, layout.end_x, layout.end_y)
-    return dr.normalize(n), p, v
+def end_point_values(gb: GBuffer, layout: SegmentLayout, evaluate: Callable[..., tuple]) -> list:
+    """``evaluate(n, p, v)`` at every end point, as arrays indexed by end point.
+
+    Covered end points are read from the G-buffer (so k = 0 is Phong exactly); extrapolated
+    tails come from their triangle's normal function at the pixel beyond the span. Each
+    group is one kernel that writes its results in place.
+    """
+    outputs: list = []
+    for ends, from_gbuffer in ((layout.covered_ends, True), (layout.extrapolated_ends, False)):
+        if dr.width(ends) == 0:
+            continue
+        prim, x, y = (dr.gather(mi.UInt32, a, ends) for a in (layout.end_prim, layout.end_x, layout.end_y))
+        if from_gbuffer:  # as phong reads them (p only matters to point lights)
+            px = y * gb.width + x
+            n = dr.gather(mi.Vector3f, gb.n_shading, px)
+            p = dr.gather(mi.Point3f, gb.p, px)
+            v = dr.gather(mi.Vector3f, gb.v, px)
+        else:
+            p, v, n = triangle_at_pixel(gb, prim, x, y)
+            n = dr.normalize(n)
+        values = evaluate(n, p, v)
+        if not outputs:
+            outputs = [dr.zeros(type(value), layout.end_points) for value in values]
+        for out, value in zip(outputs, values):
+            dr.scatter(out, value, ends)
+        dr.eval(outputs)
+    return outputs
 
 
 @dataclass

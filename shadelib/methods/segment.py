@@ -20,7 +20,7 @@ from ..gbuffer import GBuffer
 from ..scene import Light, Material
 from ..shading import shade
 from ..spans import Spans
-from .layout import check_end, check_k, end_geometry, ends_at, pixel_segments, segment_layout
+from .layout import check_end, check_k, end_point_values, ends_at, pixel_segments, segment_layout
 from .registry import ShadingResult, register_method
 
 
@@ -28,11 +28,11 @@ def segment(gb: GBuffer, spans: Spans, *, lights: tuple[Light, ...], material: M
             k: int = 2, end: str = "extrapolate") -> ShadingResult:
     """Segments of 2^k pixels, exact at the end points, linear intensity inside."""
     layout = segment_layout(gb, spans, check_k(k, gb.width), check_end(end))
-    colour = shade(*end_geometry(gb, layout), lights, material, component)
-    dr.eval(colour)
+    (colour,) = end_point_values(gb, layout, lambda n, p, v: (shade(n, p, v, lights, material, component),))
     ps = pixel_segments(gb, layout)
     left, right = ends_at(colour, ps)
-    image = dr.fma(right - left, mi.Float(ps.v) * ps.inv_length, left)
+    t = mi.Float(ps.v) * ps.inv_length
+    image = dr.fma(right, t, left * (1.0 - t))  # exactly the end colours at t = 0 and t = 1
     return ShadingResult(dr.select(ps.active, image, 0.0), layout.exact_evals, gb.covered)
 
 
