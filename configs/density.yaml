@@ -14,5 +14,5 @@ sweep:
   k: [2, 3]
   approx: [linear]
   end: [extrapolate]
-ref: [phong]
+ref: [phong, ground_truth]
 timing: {warmup: 1, repeats: 5}

@@ -28,11 +28,23 @@ def _colour(value: Any) -> float | tuple[float, float, float]:
 
 Colour = Annotated[float | tuple[float, float, float], PlainValidator(_colour)]
 Shape = Literal["uv_sphere", "icosphere", "torus", "mesh"]
-MethodName = Literal["flat", "gouraud", "phong", "segment", "dichotomy"]
+
+
+def _method_name(value: Any) -> str:
+    from shadelib.methods import methods
+
+    names = sorted(methods())
+    if not isinstance(value, str) or value not in names:
+        raise ValueError(f"unknown method {value!r}; allowed: {', '.join(names)}")
+    return value
+
+
+#: Any method registered in :mod:`shadelib.methods`.
+MethodName = Annotated[str, PlainValidator(_method_name)]
 Component = Literal["diffuse", "specular", "both"]
 End = Literal["extrapolate", "clamp"]
 Approx = Literal["exact", "linear", "quadratic"] | list[float]
-Reference = Literal["phong"]
+Reference = Literal["phong", "ground_truth", "ground_truth_aa"]
 SWEEP_AXES = ("density", "resolution", "method", "component", "n", "k", "approx", "end")
 
 
@@ -101,6 +113,16 @@ class TimingCfg(_Strict):
     repeats: int = Field(5, ge=1, le=1000)
 
 
+class GroundTruthCfg(_Strict):
+    spp: int = Field(64, ge=2, le=4096, description="samples per pixel of ground_truth_aa")
+    torus_segments: int = Field(1024, ge=64, le=4096, description="ring segments of the dense smooth torus")
+
+
+class MetricsCfg(_Strict):
+    perceptual: bool = Field(True, description="CIEDE2000, FLIP and SSIM besides the relative errors")
+    flip_exposure: float = Field(1.0, gt=0, description="exposure before FLIP's fixed sRGB tone mapping")
+
+
 class ImagesCfg(_Strict):
     select: list[dict[str, Any]] = Field([], description="runs whose parameters match one entry get images")
     max_size: int = Field(256, ge=16, description="longest side of saved PNGs")
@@ -116,7 +138,9 @@ class Config(_Strict):
     lights: list[LightCfg] = Field(min_length=1)
     material: MaterialCfg = MaterialCfg()
     sweep: SweepCfg
-    ref: list[Reference] = ["phong"]
+    ref: list[Reference] = Field(["phong"], min_length=1)
+    ground_truth: GroundTruthCfg = GroundTruthCfg()
+    metrics: MetricsCfg = MetricsCfg()
     threshold: float = Field(1e-3, gt=0, description="reference level below which relative error is not taken")
     timing: TimingCfg = TimingCfg()
     images: ImagesCfg = ImagesCfg()

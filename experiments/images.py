@@ -19,14 +19,21 @@ def _downsample(image: np.ndarray, max_size: int) -> np.ndarray:
     return image[::step, ::step]
 
 
-def save_run_images(folder: Path, stem: str, image: np.ndarray, reference: np.ndarray, mask: np.ndarray, *,
-                    threshold: float, max_size: int) -> None:
-    """Write ``stem.png``, ``stem.exr`` (RGB, coverage mask, relative error) and ``stem_error.png``."""
+def save_png(path: Path, image: np.ndarray, *, max_size: int) -> None:
+    """The shaded image as an sRGB PNG, downsampled to at most ``max_size`` pixels a side."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    io.write_png(path, _downsample(image, max_size))
+
+
+def save_error_images(folder: Path, stem: str, image: np.ndarray, reference: np.ndarray, mask: np.ndarray, *,
+                      silhouette: np.ndarray, threshold: float, max_size: int) -> None:
+    """Write ``stem.exr`` (RGB; the ``interior`` and ``silhouette`` masks the errors against
+    this reference are measured on; the relative error) and ``stem_error.png``."""
     folder.mkdir(parents=True, exist_ok=True)
     rel = relative_error_map(image, reference, mask, threshold=threshold)
-    io.write_exr(folder / f"{stem}.exr", image, extra={"mask": mask.astype(np.float32),
-                                                       "rel_err": np.nan_to_num(rel, nan=0.0)})
-    io.write_png(folder / f"{stem}.png", _downsample(image, max_size))
+    io.write_exr(folder / f"{stem}.exr", image, extra={
+        "interior": mask.astype(np.float32), "silhouette": silhouette.astype(np.float32),
+        "rel_err": np.nan_to_num(rel, nan=0.0)})
     fig, ax = plt.subplots(figsize=(4.2, 3.6), dpi=100)
     shown = _downsample(rel, max_size)
     finite = shown[np.isfinite(shown)]

@@ -15,7 +15,8 @@ from shadelib import metrics, timing
 
 from .config import Config, SceneCfg
 from .grid import Run, expand, groups
-from .images import save_run_images
+from .images import save_error_images, save_png
+from .references import GroupReferences, Reference
 from .manifest import machine, now
 from .store import ResultsStore, write_json
 
@@ -143,12 +144,16 @@ class Sweep:
             "mean_span_px": float(np.mean(spans.lengths())), "lights": len(self.lights),
             "backend": sl.describe()["variant"],
         }
-        mask = gb.to_numpy("valid")
-        references: dict[tuple, tuple[np.ndarray, Callable]] = {}
+        references = GroupReferences(
+            mesh=mesh, camera=gb.camera, lights=self.lights, gb=gb,
+            phong=lambda n, component: self._shader(gb, spans, "phong", n, component, {}),
+            material=self._material, spp=self.cfg.ground_truth.spp,
+            torus_segments=self.cfg.ground_truth.torus_segments, cache_dir=self.out_dir / "cache",
+            counter=self.counter)
         for run in runs:
             bar.set_postfix_str(run_label(run))
             try:
-                rows = self._run_one(run, gb, spans, mask, references, context)
+                rows = self._run_one(run, gb, spans, references, context)
             except Exception as exc:
                 self._record_failure(run, store, summary, bar, f"{type(exc).__name__}: {exc}")
                 continue
@@ -156,19 +161,33 @@ class Sweep:
             summary.done += 1
             bar.update(1)
 
-    def _shader(self, gb, spans, method: str, n: float, component: str, params: dict) -> Callable:
+    def _material(self, n: float) -> sl.Material:
         m = self.cfg.material
-        material = sl.Material(kd=m.kd, ks=m.ks, n=n, ka=m.ka)
+        return sl.Material(kd=m.kd, ks=m.ks, n=n, ka=m.ka)
+
+    def _shader(self, gb, spans, method: str, n: float, component: str, params: dict) -> Callable:
+        material = self._material(n)
         return lambda: sl.shade_image(gb, spans, method, lights=self.lights, material=material,
                                       component=component, **params)
 
-    def _run_one(self, run: Run, gb, spans, mask: np.ndarray, references: dict, context: dict) -> list[dict]:
-        ref_key = (run.n, run.component)
-        if ref_key not in references:
-            phong = self._shader(gb, spans, "phong", run.n, run.component, {})
-            result, _ = timing.measure(phong, counter=self.counter)
-            references[ref_key] = (result.to_numpy(gb), phong)
-        ref_image, phong = references[ref_key]
+    def _errors(self, image: np.ndarray, ref: Reference) -> dict:
+        """Error columns against one reference: interior pixels, silhouette separately."""
+        threshold = self.cfg.threshold
+        errors = metrics.error_metrics(image, ref.image, ref.interior, threshold=threshold)
+        out = {k: v for k, v in errors.items() if k != "n_pixels"}
+        out.update(interior_px=errors["n_pixels"], silhouette_px=int(ref.silhouette.sum()),
+                   outside_model_px=ref.outside_model_px)
+        if ref.silhouette.any():
+            sil = metrics.error_metrics(image, ref.image, ref.silhouette, threshold=threshold)
+            out.update(sil_mean_rel_err=sil["mean_rel_err"], sil_max_abs_err=sil["max_abs_err"], sil_rmse=sil["rmse"])
+        if self.cfg.metrics.perceptual:
+            out.update(metrics.ciede2000(image, ref.image, ref.interior))
+            out["flip_mean"], _ = metrics.flip(image, ref.image, ref.interior, exposure=self.cfg.metrics.flip_exposure)
+            out["ssim"] = metrics.ssim(image, ref.image, ref.interior)
+        return out
+
+    def _run_one(self, run: Run, gb, spans, references: GroupReferences, context: dict) -> list[dict]:
+        phong = self._shader(gb, spans, "phong", run.n, run.component, {})
         shade = self._shader(gb, spans, run.method, run.n, run.component, run.params)
         result, first = timing.measure(shade, counter=self.counter)
         image = result.to_numpy(gb)
@@ -187,15 +206,19 @@ class Sweep:
             row_base.update(time_ms=stats["run"].median_ms, time_ms_min=stats["run"].min_ms,
                             time_ms_max=stats["run"].max_ms, wall_ms=stats["run"].wall_ms,
                             time_ms_phong=base.median_ms, speedup=base.median_ms / stats["run"].median_ms)
-        if any(matches(run, s) for s in self.cfg.images.select):
-            row_base["image"] = run_file_stem(run)
-            save_run_images(self.out_dir / "images", row_base["image"], image, ref_image, mask,
-                            threshold=self.cfg.threshold, max_size=self.cfg.images.max_size)
+        selected = any(matches(run, s) for s in self.cfg.images.select)
+        if selected:
+            save_png(self.out_dir / "images" / f"{run_file_stem(run)}.png", image, max_size=self.cfg.images.max_size)
         rows = []
-        for ref in self.cfg.ref:
-            errors = metrics.error_metrics(image, ref_image, mask, threshold=self.cfg.threshold)
-            errors.pop("n_pixels")
-            rows.append({**row_base, "ref": ref, **errors})
+        for name in self.cfg.ref:
+            ref = references.get(name, run.n, run.component)
+            row = {**row_base, "ref": name, **self._errors(image, ref)}
+            if selected:
+                row["image"] = f"{run_file_stem(run)}_vs_{name}"
+                save_error_images(self.out_dir / "images", row["image"], image, ref.image, ref.interior,
+                                  silhouette=ref.silhouette, threshold=self.cfg.threshold,
+                                  max_size=self.cfg.images.max_size)
+            rows.append(row)
         return rows
 
     def _record_failure(self, run: Run, store: ResultsStore, summary: SweepSummary, bar: tqdm, message: str) -> None:

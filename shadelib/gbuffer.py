@@ -86,8 +86,14 @@ def light_vector(p: mi.Point3f, light: Light) -> mi.Vector3f:
     return dr.normalize(-dr.opaque(mi.Vector3f, light.direction))
 
 
-def make_sensor(camera: Camera) -> mi.Sensor:
-    """A Mitsuba sensor for ``camera`` with one deterministic sample at each pixel centre."""
+def make_sensor(camera: Camera, *, spp: int = 1, seed: int = 0) -> mi.Sensor:
+    """A Mitsuba sensor for ``camera`` with a box pixel filter.
+
+    ``spp = 1`` gives one deterministic sample at each pixel centre; more gives
+    independent samples spread over the pixel (a pixel-integrated image).
+    """
+    sampler = ({"type": "stratified", "sample_count": 1, "jitter": False} if spp == 1
+               else {"type": "independent", "sample_count": spp, "seed": seed})
     props = {
         "type": camera.projection,
         "to_world": mi.ScalarTransform4f().look_at(
@@ -95,7 +101,7 @@ def make_sensor(camera: Camera) -> mi.Sensor:
         ),
         "film": {"type": "hdrfilm", "width": camera.width, "height": camera.height,
                  "rfilter": {"type": "box"}, "pixel_format": "rgb"},
-        "sampler": {"type": "stratified", "sample_count": 1, "jitter": False},
+        "sampler": sampler,
     }
     if camera.projection == "perspective":
         props["fov"] = camera.fov
@@ -107,9 +113,11 @@ def make_sensor(camera: Camera) -> mi.Sensor:
     return mi.load_dict(props)
 
 
-def mitsuba_mesh(mesh, name: str) -> mi.Mesh:
-    """A Mitsuba mesh holding ``mesh``'s positions, faces and vertex normals."""
-    out = mi.Mesh(name, len(mesh.positions), len(mesh.faces), has_vertex_normals=True)
+def mitsuba_mesh(mesh, name: str, props: mi.Properties | None = None) -> mi.Mesh:
+    """A Mitsuba mesh holding ``mesh``'s positions, faces and vertex normals (and ``props``:
+    a BSDF, an emitter)."""
+    out = mi.Mesh(name, len(mesh.positions), len(mesh.faces), props=props or mi.Properties(),
+                  has_vertex_normals=True)
     params = mi.traverse(out)
     params["vertex_positions"] = mi.Float(mesh.positions.ravel())
     params["faces"] = mi.UInt32(mesh.faces.ravel())

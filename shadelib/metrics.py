@@ -364,3 +364,32 @@ def ssim(
         full=True,
     )
     return float(ssim_map[mask_b].mean())
+
+
+def region_masks(test_valid: NDArray[np.bool_], reference_valid: NDArray[np.bool_], *,
+                 outside_model: NDArray[np.bool_] | None = None) -> tuple[NDArray[np.bool_], NDArray[np.bool_]]:
+    """Where errors are measured: ``(interior, silhouette)`` of the pixels covered in both.
+
+    Silhouette pixels are covered in both images and either differ in coverage from, or
+    touch (8-neighbourhood), a pixel covered in only one; interior pixels are the rest of
+    the pixels covered in both, less ``outside_model`` (e.g. cast shadows, which the
+    reference has and the tested model cannot).
+    """
+    for name, mask in (("test_valid", test_valid), ("reference_valid", reference_valid)):
+        if mask.dtype != np.bool_ or mask.ndim != 2:
+            raise ValueError(f"{name} must be a 2-D boolean mask")
+    if test_valid.shape != reference_valid.shape:
+        raise ValueError(f"test_valid and reference_valid differ in shape: {test_valid.shape} vs "
+                         f"{reference_valid.shape}")
+    both = test_valid & reference_valid
+    differs = np.pad(test_valid ^ reference_valid, 1)
+    h, w = both.shape
+    near = np.zeros_like(both)
+    for dy in range(3):
+        for dx in range(3):
+            near |= differs[dy:dy + h, dx:dx + w]
+    silhouette = both & near
+    interior = both & ~silhouette
+    if outside_model is not None:
+        interior &= ~outside_model
+    return interior, silhouette

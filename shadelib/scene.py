@@ -41,12 +41,15 @@ class TriangleMesh:
         positions: ``(V, 3)`` float vertex positions.
         normals: ``(V, 3)`` unit vertex normals.
         faces: ``(F, 3)`` vertex indices, counter-clockwise seen from outside.
+        surface: The smooth surface the mesh approximates, when one is known:
+            ``("sphere", radius)`` or ``("torus", major_radius, minor_radius)``.
     """
 
     name: str
     positions: np.ndarray
     normals: np.ndarray
     faces: np.ndarray
+    surface: tuple | None = None
 
     def __post_init__(self) -> None:
         p, n, f = (np.asarray(a) for a in (self.positions, self.normals, self.faces))
@@ -107,7 +110,7 @@ def uv_sphere(segments: int, *, radius: float = 1.0) -> TriangleMesh:
         a, b, c, d = vid(i, j), vid(i + 1, j), vid(i + 1, j + 1), vid(i, j + 1)
         faces += [np.stack([a, b, c], axis=1), np.stack([a, c, d], axis=1)]
     faces.append(np.stack([np.full_like(j, south), vid(stacks - 2, j + 1), vid(stacks - 2, j)], axis=1))
-    return TriangleMesh("uv_sphere", unit * radius, unit, np.vstack(faces))
+    return TriangleMesh("uv_sphere", unit * radius, unit, np.vstack(faces), ("sphere", radius))
 
 
 def icosphere(level: int, *, radius: float = 1.0) -> TriangleMesh:
@@ -132,7 +135,7 @@ def icosphere(level: int, *, radius: float = 1.0) -> TriangleMesh:
         ab, bc, ca = mids.T
         faces = np.vstack([np.stack(t, axis=1) for t in ([a, ab, ca], [b, bc, ab], [c, ca, bc], [ab, bc, ca])])
     unit = verts / np.linalg.norm(verts, axis=1, keepdims=True)
-    return TriangleMesh("icosphere", unit * radius, unit, faces)
+    return TriangleMesh("icosphere", unit * radius, unit, faces, ("sphere", radius))
 
 
 def torus(segments: int, *, major_radius: float = 1.0, minor_radius: float = 0.4) -> TriangleMesh:
@@ -158,7 +161,7 @@ def torus(segments: int, *, major_radius: float = 1.0, minor_radius: float = 0.4
     c = ((i + 1) % segments) * tube + (j + 1) % tube
     d = i * tube + (j + 1) % tube
     faces = np.vstack([np.stack([a, b, c], -1).reshape(-1, 3), np.stack([a, c, d], -1).reshape(-1, 3)])
-    return TriangleMesh("torus", positions, normal.reshape(-1, 3), faces)
+    return TriangleMesh("torus", positions, normal.reshape(-1, 3), faces, ("torus", major_radius, minor_radius))
 
 
 def _file_has_normals(path: Path) -> bool:

@@ -196,14 +196,15 @@ def test_images_only_for_selected_runs(sweep_done) -> None:
     runs = expand(sweep_done["cfg"])
     selected = [r for r in runs if r.density == 8 and (r.k == 2 or r.method == "phong")]
     assert len(selected) == 3  # segment k=2, dichotomy k=2, phong
-    want = {f"{run_file_stem(r)}{suffix}" for r in selected for suffix in (".png", ".exr", "_error.png")}
+    want = {f"{run_file_stem(r)}{suffix}" for r in selected for suffix in (".png", "_vs_phong.exr", "_vs_phong_error.png")}
     got = {p.name for p in (sweep_done["out"] / "images").iterdir()}
     assert got == want
     for name in got:
         assert (sweep_done["out"] / "images" / name).stat().st_size > 0
     rows = read_rows(sweep_done["out"] / "results.csv")
-    if "image" in rows[0]:  # the results name each run's image stem, and only for those runs
-        assert {r["run_id"]: r["image"] for r in rows if r["image"]} == {r.key: run_file_stem(r) for r in selected}
+    # the results name each run's error-image stem against their reference, and only for those runs
+    assert ({r["run_id"]: r["image"] for r in rows if r["image"]}
+            == {r.key: f"{run_file_stem(r)}_vs_phong" for r in selected})
 
 
 def test_no_temporary_files_left(sweep_done) -> None:

@@ -35,7 +35,7 @@ from ..gbuffer import GBuffer
 from ..scene import Light, Material, PointLight
 from ..shading import LightTerms, apply_material, irradiance, light_terms
 from ..spans import Spans
-from .layout import check_end, check_k, end_point_values, ends_at, pixel_segments, segment_layout
+from .layout import check_end, check_k, end_point_values, last_end, reconstruct, segment_layout
 from .registry import ShadingResult, register_method
 
 #: Polynomials of the paper for ``1 / sqrt(2 + z)``, coefficients in ascending powers of z.
@@ -95,8 +95,14 @@ def bisection_weights(v: mi.UInt32, k: int, z: mi.Float,
 
 
 def dichotomy(gb: GBuffer, spans: Spans, *, lights: tuple[Light, ...], material: Material, component: str,
-              k: int = 2, approx: str | Sequence[float] = "linear", end: str = "extrapolate") -> ShadingResult:
-    """Segments of 2^k pixels, exact at the end points, recursive bisection inside."""
+              k: int = 2, approx: str | Sequence[float] = "linear", end: str = "extrapolate",
+              threads: str = "segment") -> ShadingResult:
+    """Segments of 2^k pixels, exact at the end points, recursive bisection inside.
+
+    ``threads`` (``"segment"`` or ``"pixel"``) only changes how the work is scheduled: a
+    thread per segment loads its end points' scalars (z, then N·L and N·H per light, E per
+    point light) once, instead of every pixel gathering all of them.
+    """
     k = check_k(k, gb.width)
     approx = check_approx(approx)
     if check_end(end) != "extrapolate":
@@ -108,33 +114,24 @@ def dichotomy(gb: GBuffer, spans: Spans, *, lights: tuple[Light, ...], material:
     count = len(lights)
 
     def evaluate(n, p, v):
+        # z = 2 N_a·N_b of the segment whose left end is e (its right end is e + 1).
+        right_n = dr.gather(mi.Vector3f, n, dr.minimum(dr.arange(mi.UInt32, layout.end_points) + 1,
+                                                             last_end(layout)))
         t = light_terms(n, p, v, lights)
-        return (n, *t.n_dot_l, *t.n_dot_h, *(e for e, var in zip(t.irradiance, varies) if var))
+        return (2.0 * dr.dot(n, right_n), *t.n_dot_l, *t.n_dot_h,
+                *(e for e, var in zip(t.irradiance, varies) if var))
 
-    n, *values = end_point_values(gb, layout, evaluate)
-    varying = iter(values[2 * count:])
-    terms = LightTerms([next(varying) if var else irradiance(mi.Point3f(0.0), light)
-                        for light, var in zip(lights, varies)], values[:count], values[count:2 * count])
-    # z = 2 N_a·N_b of the segment whose left end is e (its right end is e + 1).
-    e = dr.arange(mi.UInt32, layout.end_points)
-    z_end = 2.0 * dr.dot(n, dr.gather(mi.Vector3f, n, dr.minimum(e + 1, layout.end_points - 1)))
+    values = end_point_values(gb, layout, evaluate)
 
-    ps = pixel_segments(gb, layout)
-    alpha, beta = bisection_weights(ps.v, k, dr.gather(mi.Float, z_end, ps.left, ps.active), approx)
+    def pixel(v, t, left, right):
+        alpha, beta = bisection_weights(v, k, left[0], approx)
+        bisected = [dr.fma(alpha, a, beta * b) for a, b in zip(left[1:1 + 2 * count], right[1:1 + 2 * count])]
+        linear = iter([dr.fma(b - a, t, a) for a, b in zip(left[1 + 2 * count:], right[1 + 2 * count:])])
+        e = [next(linear) if var else irradiance(mi.Point3f(0.0), light) for light, var in zip(lights, varies)]
+        return apply_material(LightTerms(e, bisected[:count], bisected[count:]), material, component)
 
-    def at_pixel(x, *, bisected: bool):
-        a, b = ends_at(x, ps)
-        if bisected:
-            return dr.fma(alpha, a, beta * b)
-        t = mi.Float(ps.v) * (1.0 / (1 << k))
-        return dr.fma(b - a, t, a)
-
-    colour = apply_material(LightTerms(
-        [at_pixel(x, bisected=False) if var else x for x, var in zip(terms.irradiance, varies)],
-        [at_pixel(x, bisected=True) for x in terms.n_dot_l],
-        [at_pixel(x, bisected=True) for x in terms.n_dot_h],
-    ), material, component)
-    return ShadingResult(dr.select(ps.active, colour, 0.0), layout.exact_evals, gb.covered)
+    image = reconstruct(gb, layout, values, pixel, threads)
+    return ShadingResult(image, layout.exact_evals, gb.covered)
 
 
 register_method("dichotomy", dichotomy, params=("k", "approx", "end"))

@@ -19,9 +19,18 @@ End points are listed span by span, left to right, each span's extra right end (
 left end is end point ``e`` is always ``e + 1``. Covered end points are read from the
 G-buffer (so k = 0 is Phong exactly); an extrapolated tail is evaluated from its
 triangle's normal function (the pixel ray meets the triangle's plane, the vertex normals
-are blended there). The layout itself is
-geometry, like the spans: it depends on the G-buffer and k only, so it is computed once
-and cached, and methods time only the shading that uses it.
+are blended there). The layout itself is geometry, like the spans: it depends on the
+G-buffer and k only, so it is computed once and cached, and methods time only the shading
+that uses it. It includes the end points' own ``N``, ``p`` and ``V`` as compact arrays
+(what a scanline rasteriser holds at a segment end, ``N_l + ΔN``), so the shading never
+reads the per-pixel G-buffer: at k ≤ 4 the end points lie less than a cache line apart
+and gathering them there moves as many bytes as per-pixel Phong does.
+
+A method is then two kernels (:func:`end_point_values`, :func:`reconstruct`): the end
+points are shaded as one compact list, and every pixel is rebuilt from the two end points
+of its segment, either by one thread per pixel (it gathers its two ends; a few gathers
+per pixel) or by one thread per segment (it loads its ends once and writes its 2^k pixels
+in a loop; the image is cleared first).
 """
 
 from __future__ import annotations
@@ -36,6 +45,8 @@ from ..gbuffer import GBuffer, triangle_at_pixel
 from ..spans import Spans
 
 ENDS = ("extrapolate", "clamp")
+#: Reconstruction schedules: one thread per pixel, or one per segment.
+THREADS = ("pixel", "segment")
 NO_SEGMENT = 0xFFFFFFFF
 
 
@@ -52,6 +63,12 @@ def check_end(end: object) -> str:
     if end not in ENDS:
         raise ValueError(f"end {end!r} is unknown; allowed: {', '.join(ENDS)}")
     return end  # type: ignore[return-value]
+
+
+def check_threads(threads: object) -> str:
+    if threads not in THREADS:
+        raise ValueError(f"threads {threads!r} is unknown; allowed: {', '.join(THREADS)}")
+    return threads  # type: ignore[return-value]
 
 
 @dataclass
@@ -72,6 +89,12 @@ class SegmentLayout:
         pixel_code: Per pixel ``(e << k) | v``: the segment's left end point ``e`` and the
             pixel's offset ``v`` in it; :data:`NO_SEGMENT` for uncovered pixels.
         segments: Number of segments.
+        end_n, end_p, end_v: Unit normal, position and view vector of every end point
+            (the G-buffer's values at covered end points, bit for bit; the triangle's
+            normal function at extrapolated tails).
+        seg_end: Per segment, its left end point (its right end is ``seg_end + 1``).
+        seg_pixel: Per segment, the flat index of its first pixel.
+        seg_pixels: Per segment, the number of pixels it owns (``2^k``, fewer at a span's end).
     """
 
     k: int
@@ -85,6 +108,12 @@ class SegmentLayout:
     extrapolated_ends: mi.UInt32
     pixel_code: mi.UInt32
     segments: int
+    end_n: mi.Vector3f
+    end_p: mi.Point3f
+    end_v: mi.Vector3f
+    seg_end: mi.UInt32
+    seg_pixel: mi.UInt32
+    seg_pixels: mi.UInt32
 
     @property
     def end_points(self) -> int:
@@ -133,45 +162,45 @@ def _build_layout(gb: GBuffer, spans: Spans, k: int, end: str) -> SegmentLayout:
     covered = gb.valid
     v = spans.pixel_offset & (size - 1)
     seg_end = dr.gather(mi.UInt32, first_end, spans.pixel_span, covered) + (spans.pixel_offset >> k)
+    end_prim = dr.gather(mi.UInt32, gb.prim_id, start)
+    end_x, end_y = start % gb.width + offset, start // gb.width
+
+    # The end points' N, p, V: read from the G-buffer where covered, from the triangle beyond.
+    px = end_y * gb.width + end_x
+    p_tri, v_tri, n_tri = triangle_at_pixel(gb, end_prim, end_x, end_y, extrapolated)
+    end_n = dr.select(extrapolated, dr.normalize(n_tri), dr.gather(mi.Vector3f, gb.n_shading, px, ~extrapolated))
+    end_p = dr.select(extrapolated, p_tri, dr.gather(mi.Point3f, gb.p, px, ~extrapolated))
+    end_v = dr.select(extrapolated, v_tri, dr.gather(mi.Vector3f, gb.v, px, ~extrapolated))
+    # Every end point but a tail is the left end of a segment of up to 2^k pixels.
+    segs = dr.compress(~is_tail)
+    owned = dr.minimum(dr.gather(mi.UInt32, spans.length, span) - (j << k), size)
+
     layout = SegmentLayout(
-        k=k, end=end, end_prim=dr.gather(mi.UInt32, gb.prim_id, start),
-        end_x=start % gb.width + offset, end_y=start // gb.width, end_is_tail=is_tail,
+        k=k, end=end, end_prim=end_prim, end_x=end_x, end_y=end_y, end_is_tail=is_tail,
         inv_length=inv_length, covered_ends=dr.compress(~extrapolated),
         extrapolated_ends=dr.compress(extrapolated), pixel_code=dr.select(covered, (seg_end << k) | v, NO_SEGMENT),
-        segments=int(dr.sum(per_span)[0]),
+        segments=dr.width(segs), end_n=mi.Vector3f(end_n), end_p=mi.Point3f(end_p), end_v=mi.Vector3f(end_v),
+        seg_end=segs, seg_pixel=dr.gather(mi.UInt32, px, segs), seg_pixels=dr.gather(mi.UInt32, owned, segs),
     )
     dr.eval(layout.end_prim, layout.end_x, layout.end_y, layout.end_is_tail, layout.inv_length,
-            layout.pixel_code)
+            layout.pixel_code, layout.end_n, layout.end_p, layout.end_v, layout.seg_pixel, layout.seg_pixels)
     return layout
 
 
 def end_point_values(gb: GBuffer, layout: SegmentLayout, evaluate: Callable[..., tuple]) -> list:
     """``evaluate(n, p, v)`` at every end point, as arrays indexed by end point.
 
-    Covered end points are read from the G-buffer (so k = 0 is Phong exactly); extrapolated
-    tails come from their triangle's normal function at the pixel beyond the span. Each
-    group is one kernel that writes its results in place.
+    One kernel over the layout's compact end-point arrays (covered end points carry the
+    G-buffer's own values, so k = 0 is Phong exactly).
     """
-    outputs: list = []
-    for ends, from_gbuffer in ((layout.covered_ends, True), (layout.extrapolated_ends, False)):
-        if dr.width(ends) == 0:
-            continue
-        prim, x, y = (dr.gather(mi.UInt32, a, ends) for a in (layout.end_prim, layout.end_x, layout.end_y))
-        if from_gbuffer:  # as phong reads them (p only matters to point lights)
-            px = y * gb.width + x
-            n = dr.gather(mi.Vector3f, gb.n_shading, px)
-            p = dr.gather(mi.Point3f, gb.p, px)
-            v = dr.gather(mi.Vector3f, gb.v, px)
-        else:
-            p, v, n = triangle_at_pixel(gb, prim, x, y)
-            n = dr.normalize(n)
-        values = evaluate(n, p, v)
-        if not outputs:
-            outputs = [dr.zeros(type(value), layout.end_points) for value in values]
-        for out, value in zip(outputs, values):
-            dr.scatter(out, value, ends)
-        dr.eval(outputs)
-    return outputs
+    values = list(evaluate(layout.end_n, layout.end_p, layout.end_v))
+    dr.eval(values)
+    return values
+
+
+def last_end(layout: SegmentLayout) -> mi.UInt32:
+    """Index of the last end point, as an opaque value: a new scene compiles no new kernel."""
+    return dr.opaque(mi.UInt32, layout.end_points - 1)
 
 
 @dataclass
@@ -193,10 +222,44 @@ def pixel_segments(gb: GBuffer, layout: SegmentLayout) -> PixelSegments:
     inv_length = layout.inv_length if dr.width(layout.inv_length) == 1 else dr.gather(
         mi.Float, layout.inv_length, left, active)
     return PixelSegments(active=active, v=code & ((1 << layout.k) - 1), left=left,
-                         right=dr.minimum(left + 1, layout.end_points - 1), inv_length=inv_length)
+                         right=dr.minimum(left + 1, last_end(layout)), inv_length=inv_length)
 
 
 def ends_at(values, ps: PixelSegments):
     """The end-point ``values`` at each pixel's left and right end."""
     tp = type(values)
     return dr.gather(tp, values, ps.left, ps.active), dr.gather(tp, values, ps.right, ps.active)
+
+
+PixelFn = Callable[[mi.UInt32, mi.Float, list, list], mi.Color3f]
+
+
+def reconstruct(gb: GBuffer, layout: SegmentLayout, values: list, pixel: PixelFn,
+                threads: str = "pixel") -> mi.Color3f:
+    """The image: ``pixel(v, t, left, right)`` at every covered pixel, zero elsewhere.
+
+    ``v`` is the pixel's offset in its segment, ``t = v / length`` (``length`` is 2^k, or
+    shorter for a clamped last segment), and ``left``, ``right`` are the entries of the
+    end-point arrays ``values`` at the segment's two end points. ``threads="pixel"`` runs
+    one thread per pixel, which gathers both ends of its segment from every array;
+    ``threads="segment"`` one per segment, which loads its ends once and scatters its
+    pixels in a loop over ``v``, after the image is cleared. Both give the same image.
+    """
+    if check_threads(threads) == "pixel":
+        ps = pixel_segments(gb, layout)
+        left, right = zip(*(ends_at(x, ps) for x in values)) if values else ((), ())
+        colour = pixel(ps.v, mi.Float(ps.v) * ps.inv_length, list(left), list(right))
+        return mi.Color3f(dr.select(ps.active, colour, 0.0))
+    left = [dr.gather(type(x), x, layout.seg_end) for x in values]
+    right = [dr.gather(type(x), x, dr.minimum(layout.seg_end + 1, last_end(layout))) for x in values]
+    inv_length = layout.inv_length if dr.width(layout.inv_length) == 1 else dr.gather(
+        mi.Float, layout.inv_length, layout.seg_end)
+    image = dr.zeros(mi.Color3f, gb.pixels)
+
+    def body(v: mi.UInt32) -> tuple[mi.UInt32]:
+        colour = pixel(v, mi.Float(v) * inv_length, left, right)
+        dr.scatter(image, colour, layout.seg_pixel + v, v < layout.seg_pixels)
+        return (v + 1,)
+
+    dr.while_loop((mi.UInt32(0),), lambda v: v < (1 << layout.k), body)
+    return image

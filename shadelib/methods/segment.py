@@ -7,33 +7,37 @@ segment of length 2^k takes
 
 (a shift instead of a division in the paper). ``k = 0`` is per-pixel Phong; ``k = 1``
 puts the mean of the two ends at each segment's midpoint. Two kernels: the end points
-are evaluated and shaded as a compact list, then every pixel blends its two end colours
-(reading only its segment code from memory).
+are shaded as a compact list, then every pixel blends its two end colours (reading only
+its segment code from memory; by default one thread per pixel, see
+:func:`~shadelib.methods.layout.reconstruct`).
 """
 
 from __future__ import annotations
 
 import drjit as dr
-import mitsuba as mi
 
 from ..gbuffer import GBuffer
 from ..scene import Light, Material
 from ..shading import shade
 from ..spans import Spans
-from .layout import check_end, check_k, end_point_values, ends_at, pixel_segments, segment_layout
+from .layout import check_end, check_k, end_point_values, reconstruct, segment_layout
 from .registry import ShadingResult, register_method
 
 
 def segment(gb: GBuffer, spans: Spans, *, lights: tuple[Light, ...], material: Material, component: str,
-            k: int = 2, end: str = "extrapolate") -> ShadingResult:
-    """Segments of 2^k pixels, exact at the end points, linear intensity inside."""
+            k: int = 2, end: str = "extrapolate", threads: str = "pixel") -> ShadingResult:
+    """Segments of 2^k pixels, exact at the end points, linear intensity inside.
+
+    ``threads`` (``"pixel"`` or ``"segment"``) only changes how the work is scheduled.
+    """
     layout = segment_layout(gb, spans, check_k(k, gb.width), check_end(end))
-    (colour,) = end_point_values(gb, layout, lambda n, p, v: (shade(n, p, v, lights, material, component),))
-    ps = pixel_segments(gb, layout)
-    left, right = ends_at(colour, ps)
-    t = mi.Float(ps.v) * ps.inv_length
-    image = dr.fma(right, t, left * (1.0 - t))  # exactly the end colours at t = 0 and t = 1
-    return ShadingResult(dr.select(ps.active, image, 0.0), layout.exact_evals, gb.covered)
+    colour = end_point_values(gb, layout, lambda n, p, v: (shade(n, p, v, lights, material, component),))
+
+    def pixel(v, t, left, right):
+        (i_l,), (i_r,) = left, right
+        return dr.fma(i_r, t, i_l * (1.0 - t))  # exactly the end colours at t = 0 and t = 1
+
+    return ShadingResult(reconstruct(gb, layout, colour, pixel, threads), layout.exact_evals, gb.covered)
 
 
 register_method("segment", segment, params=("k", "end"))

@@ -1,0 +1,100 @@
+"""Reference images of one G-buffer group: per-pixel Phong on the same mesh, and the
+physically based ground truth of the smooth surface (cached on disk)."""
+
+from __future__ import annotations
+
+import hashlib
+import json
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+import shadelib as sl
+from shadelib import metrics, reference, timing
+
+#: The references a config can name, and what each is.
+REFERENCES = {
+    "phong": "per-pixel Phong on the same mesh (the paper's view: the error a method adds)",
+    "ground_truth": "Mitsuba render of the smooth surface, one sample at each pixel centre",
+    "ground_truth_aa": "Mitsuba render of the smooth surface, pixel-integrated (ground_truth.spp samples)",
+}
+#: Truth and model on the same smooth surface differ only where Mitsuba sees effects the
+#: model lacks (cast shadows); beyond this relative difference a pixel is outside the model.
+OUTSIDE_MODEL_TOL = 1e-3
+
+
+@dataclass
+class Reference:
+    """A reference image and the regions errors against it are measured on."""
+
+    image: np.ndarray
+    interior: np.ndarray
+    silhouette: np.ndarray
+    outside_model_px: int
+    description: str
+
+
+class GroupReferences:
+    """Builds each reference once per (name, n, component) and keeps it for the group."""
+
+    def __init__(self, *, mesh: sl.TriangleMesh, camera: sl.Camera, lights: tuple, gb: sl.GBuffer,
+                 phong: Callable[[float, str], Callable], material: Callable[[float], sl.Material],
+                 spp: int, torus_segments: int, cache_dir: Path | None, counter: timing.KernelCounter) -> None:
+        self.mesh, self.camera, self.lights, self.gb = mesh, camera, lights, gb
+        self.phong, self.material = phong, material
+        self.spp, self.torus_segments, self.cache_dir, self.counter = spp, torus_segments, cache_dir, counter
+        self.mask = gb.to_numpy("valid")
+        self._cache: dict[tuple, Reference] = {}
+
+    def get(self, name: str, n: float, component: str) -> Reference:
+        key = (name, n, component)
+        if key not in self._cache:
+            self._cache[key] = self._phong(n, component) if name == "phong" else self._truth(name, n, component)
+        return self._cache[key]
+
+    def _phong(self, n: float, component: str) -> Reference:
+        result, _ = timing.measure(self.phong(n, component), counter=self.counter)
+        return Reference(result.to_numpy(self.gb), self.mask, np.zeros_like(self.mask), 0, REFERENCES["phong"])
+
+    def _truth(self, name: str, n: float, component: str) -> Reference:
+        centre = self._render(n, component, spp=1)
+        truth = centre if name == "ground_truth" else self._render(n, component, spp=self.spp)
+        outside = (np.abs(centre["image"] - centre["model"]).max(axis=-1)
+                   > OUTSIDE_MODEL_TOL * np.maximum(centre["image"].max(axis=-1), 1e-3)) & centre["valid"]
+        interior, silhouette = metrics.region_masks(self.mask, centre["valid"], outside_model=outside & self.mask)
+        return Reference(truth["image"], interior, silhouette, int((outside & self.mask).sum()),
+                         f"{REFERENCES[name]}: {truth['surface']}")
+
+    def _render(self, n: float, component: str, *, spp: int) -> dict:
+        """Pixel-centre or supersampled truth, with the model's shading of the same surface."""
+        material = self.material(n)
+        path = self._cache_path(material, component, spp)
+        if path is not None and path.is_file():
+            with np.load(path) as data:
+                out = {k: data[k] for k in data.files}
+            return out | {"surface": str(out["surface"])}
+        gt = reference.render_ground_truth(self.mesh, self.camera, self.lights, material, component, spp=spp,
+                                           torus_segments=self.torus_segments)
+        model = reference.phong_on_smooth_surface(self.mesh, self.camera, self.lights, material, component,
+                                                  torus_segments=self.torus_segments)
+        out = {"image": gt.image, "valid": gt.valid, "model": model, "surface": np.array(gt.surface)}
+        if path is not None:
+            path.parent.mkdir(parents=True, exist_ok=True)
+            tmp = path.with_suffix(".tmp.npz")
+            np.savez_compressed(tmp, **out)
+            tmp.replace(path)
+        return out | {"surface": gt.surface}
+
+    def _cache_path(self, material: sl.Material, component: str, spp: int) -> Path | None:
+        if self.cache_dir is None:
+            return None
+        key = json.dumps({
+            "mesh": self.mesh.surface or hashlib.sha1(self.mesh.positions.tobytes()
+                                                      + self.mesh.faces.tobytes()).hexdigest(),
+            "camera": self.camera.__dict__, "lights": [repr(light) for light in self.lights],
+            "material": repr(material), "component": component, "spp": spp,
+            "torus_segments": self.torus_segments, "mitsuba": sl.describe()["mitsuba"],
+        }, sort_keys=True, default=str)
+        return self.cache_dir / f"truth_{hashlib.sha1(key.encode()).hexdigest()[:16]}.npz"

@@ -1,0 +1,198 @@
+"""Physically based ground truth, rendered by Mitsuba itself.
+
+The surface is the smooth shape a mesh approximates: Mitsuba's analytic ``sphere`` for
+spheres; for a torus, which Mitsuba has no primitive for, a dense tessellation with exact
+analytic normals (:data:`TORUS_SEGMENTS`); a loaded mesh has no smoother surface, so it
+is its own ground truth. The material is :class:`BlinnPhongBSDF`, a Mitsuba BSDF plugin
+written here that implements exactly the project's shading model, rendered with Mitsuba's
+``direct`` integrator. A Mitsuba BSDF returns ``f · cos θ_o``; with a directional light
+of irradiance E (point light: ``I / d²``) the rendered radiance is
+
+    L = E · ( k_d · cos θ_o + k_s · [cos θ_o > 0] · max(N·H, 0)^n ),
+
+the same expression as :mod:`shadelib.shading`: no π, no gamma, linear RGB. The ambient
+term ``k_a`` is an area emitter of radiance ``k_a`` on the surface, rendered in a pass of
+its own with a black BSDF (so the surface is not lit by itself). Each light is rendered on its own and the images summed,
+because the ``direct`` integrator picks one emitter at random per sample; so the
+one-sample-per-pixel-centre render is deterministic.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import drjit as dr
+import mitsuba as mi
+import numpy as np
+
+from .gbuffer import make_sensor, mitsuba_mesh, pixel_rays
+from .scene import Camera, Light, Material, PointLight, TriangleMesh, torus
+from .shading import check_component, shade
+
+#: Ring segments of the dense torus that stands in for the smooth one (tube: half that).
+TORUS_SEGMENTS = 1024
+BSDF_NAME = "shadelab_blinnphong"
+
+
+class BlinnPhongBSDF(mi.BSDF):
+    """Lambert + Blinn-Phong: ``f · cos θ_o = k_d cos θ_o + k_s [cos θ_o > 0] max(N·H, 0)^n``.
+
+    Properties: ``kd``, ``ks`` (RGB), ``n`` (float), ``component`` (``diffuse``,
+    ``specular`` or ``both``). Sampling is cosine-weighted; the ground truth uses light
+    sampling only.
+    """
+
+    def __init__(self, props: mi.Properties) -> None:
+        mi.BSDF.__init__(self, props)
+        self.kd = mi.Color3f(props["kd"])
+        self.ks = mi.Color3f(props["ks"])
+        self.n = mi.Float(props["n"])
+        self.component = check_component(props["component"])
+        flags = mi.BSDFFlags.DiffuseReflection | mi.BSDFFlags.GlossyReflection | mi.BSDFFlags.FrontSide
+        self.m_components = [flags]
+        self.m_flags = flags
+
+    def eval(self, ctx: mi.BSDFContext, si: mi.SurfaceInteraction3f, wo: mi.Vector3f,
+             active: mi.Bool = True) -> mi.Color3f:
+        cos_o = mi.Frame3f.cos_theta(wo)
+        lit = active & (cos_o > 0.0) & (mi.Frame3f.cos_theta(si.wi) > 0.0)
+        value = mi.Color3f(0.0)
+        if self.component != "specular":
+            value += self.kd * cos_o
+        if self.component != "diffuse":
+            n_dot_h = mi.Frame3f.cos_theta(dr.normalize(si.wi + wo))
+            value += self.ks * dr.power(dr.maximum(n_dot_h, 0.0), self.n)
+        return dr.select(lit, value, 0.0)
+
+    def pdf(self, ctx: mi.BSDFContext, si: mi.SurfaceInteraction3f, wo: mi.Vector3f,
+            active: mi.Bool = True) -> mi.Float:
+        return dr.select(active & (mi.Frame3f.cos_theta(si.wi) > 0.0),
+                         mi.warp.square_to_cosine_hemisphere_pdf(wo), 0.0)
+
+    def eval_pdf(self, ctx, si, wo, active=True):
+        return self.eval(ctx, si, wo, active), self.pdf(ctx, si, wo, active)
+
+    def sample(self, ctx: mi.BSDFContext, si: mi.SurfaceInteraction3f, sample1: mi.Float, sample2: mi.Point2f,
+               active: mi.Bool = True):
+        bs = mi.BSDFSample3f()
+        bs.wo = mi.warp.square_to_cosine_hemisphere(sample2)
+        bs.pdf = mi.warp.square_to_cosine_hemisphere_pdf(bs.wo)
+        bs.eta = 1.0
+        bs.sampled_type = mi.UInt32(+mi.BSDFFlags.DiffuseReflection)
+        bs.sampled_component = mi.UInt32(0)
+        weight = self.eval(ctx, si, bs.wo, active) / dr.maximum(bs.pdf, 1e-12)
+        return bs, dr.select(active & (bs.pdf > 0.0), weight, 0.0)
+
+    def traverse(self, callback: mi.TraversalCallback) -> None:
+        pass
+
+    def to_string(self) -> str:
+        return f"BlinnPhongBSDF[component={self.component}]"
+
+
+def smooth_surface(mesh: TriangleMesh, *, torus_segments: int = TORUS_SEGMENTS) -> tuple[dict | TriangleMesh, str]:
+    """The smooth surface ``mesh`` approximates (a Mitsuba shape dict, or a mesh), and a description."""
+    surface = mesh.surface
+    if surface and surface[0] == "sphere":
+        return {"type": "sphere", "center": [0.0, 0.0, 0.0], "radius": float(surface[1])}, "analytic sphere"
+    if surface and surface[0] == "torus":
+        dense = torus(torus_segments, major_radius=surface[1], minor_radius=surface[2])
+        return dense, f"torus tessellated with {dense.triangles} triangles, analytic normals"
+    return mesh, f"the mesh itself ({mesh.triangles} triangles): no smoother surface is known"
+
+
+def _shape(surface: dict | TriangleMesh, bsdf: dict | None = None, ambient: tuple | None = None):
+    """A Mitsuba shape for ``surface`` with the given BSDF and ambient area emitter."""
+    extras = {}
+    if bsdf is not None:
+        extras["bsdf"] = bsdf
+    if ambient is not None:
+        extras["emitter"] = {"type": "area", "radiance": {"type": "rgb", "value": list(ambient)}}
+    if isinstance(surface, dict):
+        return {**surface, **extras}
+    props = mi.Properties()
+    for key, value in extras.items():
+        props[key] = mi.load_dict(value)
+    return mitsuba_mesh(surface, "truth", props)
+
+
+def _emitter(light: Light) -> dict:
+    rgb = {"type": "rgb", "value": list(light.intensity)}
+    if isinstance(light, PointLight):
+        return {"type": "point", "position": list(light.position), "intensity": rgb}
+    return {"type": "directional", "direction": list(light.direction), "irradiance": rgb}
+
+
+@dataclass
+class GroundTruth:
+    """A ground-truth image, the smooth surface's pixel-centre coverage, and what it shows."""
+
+    image: np.ndarray
+    valid: np.ndarray
+    surface: str
+    spp: int
+
+
+def render_ground_truth(mesh: TriangleMesh, camera: Camera, lights: tuple[Light, ...] | list[Light],
+                        material: Material, component: str = "both", *, spp: int = 1,
+                        torus_segments: int = TORUS_SEGMENTS, seed: int = 0) -> GroundTruth:
+    """Render the smooth counterpart of ``mesh`` with Mitsuba.
+
+    Args:
+        spp: 1 gives one deterministic sample at each pixel centre; more gives a
+            pixel-integrated (box-filtered, anti-aliased) image from independent samples.
+
+    Raises:
+        ValueError: ``spp < 1``, no lights, or an unknown component.
+    """
+    check_component(component)
+    if not isinstance(spp, int) or spp < 1:
+        raise ValueError(f"spp must be an integer >= 1, got {spp!r}")
+    if not lights:
+        raise ValueError("lights must name at least one light")
+    surface, description = smooth_surface(mesh, torus_segments=torus_segments)
+    bsdf = {"type": BSDF_NAME, "kd": mi.ScalarColor3f(*material.kd), "ks": mi.ScalarColor3f(*material.ks),
+            "n": float(material.n), "component": component}
+    sensor = make_sensor(camera, spp=spp, seed=seed)
+    integrator = mi.load_dict({"type": "direct", "emitter_samples": 1, "bsdf_samples": 0})
+    image = np.zeros((camera.height, camera.width, 3), dtype=np.float64)
+    passes = [({"type": "scene", "shape": _shape(surface, bsdf), "light": _emitter(light)}, integrator)
+              for light in lights]
+    if any(material.ka):  # emission seen directly; a black BSDF so that nothing is lit by it
+        black = {"type": "diffuse", "reflectance": {"type": "rgb", "value": [0.0, 0.0, 0.0]}}
+        passes.append(({"type": "scene", "shape": _shape(surface, black, material.ka)}, integrator))
+    for scene_dict, pass_integrator in passes:
+        scene = mi.load_dict(scene_dict)
+        image += np.array(mi.render(scene, sensor=sensor, integrator=pass_integrator, spp=spp, seed=seed),
+                          dtype=np.float64)[..., :3]
+    valid = smooth_hits(mi.load_dict({"type": "scene", "shape": _shape(surface)}), camera)[0]
+    coverage = np.array(valid).reshape(camera.height, camera.width)
+    return GroundTruth(image.astype(np.float32), coverage, description, spp)
+
+
+def smooth_hits(scene: mi.Scene, camera: Camera) -> tuple[mi.Bool, mi.Point3f, mi.Vector3f, mi.Vector3f]:
+    """Pixel-centre rays into ``scene``: coverage, hit position, shading normal and ray direction.
+
+    Evaluated before returning: the lazy arrays would otherwise outlive ``scene``.
+    """
+    sensor = make_sensor(camera)
+    idx = dr.arange(mi.UInt32, camera.width * camera.height)
+    ray = pixel_rays(sensor, camera.width, camera.height, idx % camera.width, idx // camera.width)
+    si = scene.ray_intersect(ray)
+    hits = si.is_valid(), mi.Point3f(si.p), mi.Vector3f(si.sh_frame.n), mi.Vector3f(ray.d)
+    dr.eval(*hits)
+    return hits
+
+
+def phong_on_smooth_surface(mesh: TriangleMesh, camera: Camera, lights: tuple[Light, ...] | list[Light],
+                            material: Material, component: str = "both", *,
+                            torus_segments: int = TORUS_SEGMENTS) -> np.ndarray:
+    """shadelib's exact shading on the G-buffer of the smooth surface (ties both worlds together)."""
+    surface, _ = smooth_surface(mesh, torus_segments=torus_segments)
+    valid, p, n, d = smooth_hits(mi.load_dict({"type": "scene", "shape": _shape(surface)}), camera)
+    colour = shade(n, p, -d, tuple(lights), material, component)
+    colour = dr.select(valid, colour, 0.0)
+    return np.array(colour, dtype=np.float32).T.reshape(camera.height, camera.width, 3)
+
+
+mi.register_bsdf(BSDF_NAME, lambda props: BlinnPhongBSDF(props))

@@ -1,0 +1,177 @@
+"""The physically based ground truth: the Mitsuba BSDF plugin, the tie between Mitsuba's
+render and shadelib's shading, the dense torus, region masks, and sweeps against it."""
+
+from __future__ import annotations
+
+import csv
+from pathlib import Path
+
+import drjit as dr
+import mitsuba as mi
+import numpy as np
+import pytest
+import yaml
+from scipy.ndimage import binary_erosion
+
+import shadelib
+import shadelib as sl
+from experiments import cli
+from shadelib import metrics, reference
+
+CAMERA = sl.Camera(width=96, height=96)
+LIGHTS = (sl.DirectionalLight((-1.0, -1.0, -1.0)), sl.PointLight((2.0, 1.5, 3.0), intensity=(6.0, 5.0, 4.0)))
+MATERIAL = sl.Material(kd=(0.7, 0.6, 0.5), ks=0.3, n=25, ka=0.02)
+
+
+def interior_of(valid: np.ndarray, image: np.ndarray, threshold: float = 1e-3) -> np.ndarray:
+    """Covered pixels away from the outline, with every channel above the threshold."""
+    return binary_erosion(valid, iterations=2) & (image.min(axis=-1) > threshold)
+
+
+def max_rel(a: np.ndarray, b: np.ndarray, mask: np.ndarray) -> float:
+    return float((np.abs(a - b)[mask] / b[mask]).max())
+
+
+def test_bsdf_eval_is_the_shading_model() -> None:
+    bsdf = mi.load_dict({"type": reference.BSDF_NAME, "kd": mi.ScalarColor3f(0.7, 0.6, 0.5),
+                         "ks": mi.ScalarColor3f(0.3), "n": 25.0, "component": "both"})
+    rng = np.random.default_rng(1)
+    wi, wo = (rng.normal(size=(64, 3)) for _ in range(2))
+    wi[:, 2], wo[:, 2] = np.abs(wi[:, 2]), wo[:, 2]  # viewer above; light on either side
+    wi, wo = (v / np.linalg.norm(v, axis=1, keepdims=True) for v in (wi, wo))
+    si = dr.zeros(mi.SurfaceInteraction3f, 64)
+    si.wi = mi.Vector3f(*wi.T)
+    got = np.array(bsdf.eval(mi.BSDFContext(), si, mi.Vector3f(*wo.T))).T
+    h = (wi + wo) / np.linalg.norm(wi + wo, axis=1, keepdims=True)
+    cos = wo[:, 2:3]
+    want = np.where(cos > 0, np.array([0.7, 0.6, 0.5]) * cos + 0.3 * np.maximum(h[:, 2:3], 0) ** 25, 0.0)
+    assert np.allclose(got, want, rtol=1e-5, atol=1e-7)
+    assert (cos <= 0).any() and (cos > 0).any()
+
+
+@pytest.mark.parametrize("component", ["diffuse", "specular", "both"])
+def test_phong_on_the_smooth_sphere_equals_mitsuba(component: str) -> None:
+    """Same model, units and conventions in both worlds: to 1e-4 relative on interior pixels."""
+    mesh = sl.uv_sphere(16)
+    truth = reference.render_ground_truth(mesh, CAMERA, LIGHTS, MATERIAL, component)
+    model = reference.phong_on_smooth_surface(mesh, CAMERA, LIGHTS, MATERIAL, component)
+    inside = interior_of(truth.valid, truth.image)
+    assert inside.sum() > 2000
+    assert max_rel(model, truth.image, inside) < 1e-4
+    assert truth.surface == "analytic sphere"
+
+
+def test_phong_on_the_dense_torus_equals_mitsuba() -> None:
+    """Seen orthographically along the light, every visible point is lit (no cast shadow)."""
+    camera = sl.Camera(width=96, height=96, origin=(0.0, 1.5, 3.5), projection="orthographic", ortho_scale=1.6)
+    lights = (sl.DirectionalLight((0.0, -1.5, -3.5)),)
+    truth = reference.render_ground_truth(sl.torus(12), camera, lights, MATERIAL, torus_segments=256)
+    model = reference.phong_on_smooth_surface(sl.torus(12), camera, lights, MATERIAL, torus_segments=256)
+    inside = interior_of(truth.valid, truth.image)
+    assert inside.sum() > 1500
+    assert max_rel(model, truth.image, inside) < 1e-4
+    assert "65536 triangles" in truth.surface
+
+
+def test_dense_torus_is_dense_enough() -> None:
+    """Doubling the stand-in torus changes the image far less than the error being measured."""
+    camera = sl.Camera(width=128, height=128, origin=(0.0, 1.2, 3.6))
+    lights, material = (sl.DirectionalLight((-1.0, -1.0, -1.0)),), sl.Material(n=30)
+    half, full = (reference.render_ground_truth(sl.torus(12), camera, lights, material, torus_segments=s)
+                  for s in (reference.TORUS_SEGMENTS // 2, reference.TORUS_SEGMENTS))
+    both = half.valid & full.valid
+    change = metrics.error_metrics(half.image, full.image, both)["mean_rel_err"]
+    gb = sl.render_gbuffer(sl.Scene(sl.torus(96), camera))  # the densest torus the shipped configs use
+    phong = sl.shade_image(gb, sl.find_spans(gb), "phong", lights=lights, material=material).to_numpy(gb)
+    interior, _ = metrics.region_masks(gb.to_numpy("valid"), full.valid)
+    measured = metrics.error_metrics(phong, full.image, interior)["mean_rel_err"]
+    assert change < 0.1 * measured
+
+
+def test_pixel_centre_render_is_deterministic_and_supersampling_smooths_the_outline() -> None:
+    mesh = sl.uv_sphere(16)
+    a, b = (reference.render_ground_truth(mesh, CAMERA, LIGHTS, MATERIAL) for _ in range(2))
+    assert np.array_equal(a.image, b.image)
+    aa = reference.render_ground_truth(mesh, CAMERA, LIGHTS, MATERIAL, spp=64)
+    inside = interior_of(a.valid, a.image)
+    assert np.abs(aa.image - a.image)[inside].mean() < 0.01
+    outline = a.valid & ~binary_erosion(a.valid)
+    lum, lum_aa = a.image.mean(axis=-1), aa.image.mean(axis=-1)
+    assert (lum_aa[outline] < lum[outline]).mean() > 0.5  # partly covered pixels get darker
+
+
+def test_ground_truth_rejects_bad_arguments() -> None:
+    with pytest.raises(ValueError, match="spp"):
+        reference.render_ground_truth(sl.uv_sphere(8), CAMERA, LIGHTS, MATERIAL, spp=0)
+    with pytest.raises(ValueError, match="component"):
+        reference.render_ground_truth(sl.uv_sphere(8), CAMERA, LIGHTS, MATERIAL, "glossy")
+    with pytest.raises(ValueError, match="lights"):
+        reference.render_ground_truth(sl.uv_sphere(8), CAMERA, [], MATERIAL)
+
+
+def test_region_masks_split_the_pixels_covered_in_both() -> None:
+    test = np.zeros((9, 9), bool)
+    test[2:7, 2:7] = True
+    ref = np.zeros_like(test)
+    ref[2:7, 3:8] = True
+    shadow = np.zeros_like(test)
+    shadow[4, 4] = True
+    interior, silhouette = metrics.region_masks(test, ref, outside_model=shadow)
+    both = test & ref
+    assert not (interior & silhouette).any()
+    assert ((interior | silhouette | shadow) & both).sum() == both.sum()
+    assert silhouette[2:7, 3].all() and silhouette[2:7, 6].all()  # next to the columns covered once
+    assert interior[3, 4] and not interior[4, 4]
+    with pytest.raises(ValueError, match="differ in shape"):
+        metrics.region_masks(test, ref[:8])
+
+
+def sweep_config(folder: Path) -> Path:
+    config = {
+        "name": "truth",
+        "image": {"width": 64, "height": 64},
+        "camera": {"origin": [0.0, 1.2, 3.6]},
+        "scenes": [{"name": "torus", "shape": "torus", "density": 12}],
+        "lights": [{"type": "directional", "direction": [-1.0, -1.0, -1.0]}],
+        "sweep": {"method": ["phong", "segment"], "k": [2]},
+        "ref": ["phong", "ground_truth", "ground_truth_aa"],
+        "ground_truth": {"spp": 4, "torus_segments": 128},
+        "timing": {"enabled": False},
+        "images": {"select": [{"method": "segment"}]},
+    }
+    path = folder / "truth.yaml"
+    path.write_text(yaml.safe_dump(config))
+    return path
+
+
+def test_sweep_against_ground_truth(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    config = sweep_config(tmp_path)
+    out = tmp_path / "out"
+    assert cli.main(["run", str(config), "--out", str(out), "--no-progress"]) == 0
+    with (out / "results.csv").open() as f:
+        rows = list(csv.DictReader(f))
+    assert sorted(r["ref"] for r in rows) == sorted(["phong", "ground_truth", "ground_truth_aa"] * 2)
+    truth = [r for r in rows if r["ref"] == "ground_truth"]
+    assert all(float(r["mean_rel_err"]) > 0 for r in truth)  # a 144-triangle torus is not the torus
+    assert all(int(r["silhouette_px"]) > 0 and int(r["outside_model_px"]) > 0 for r in truth)  # shadows
+    assert all(r["de2000_mean"] and r["flip_mean"] and r["ssim"] for r in rows)
+    phong = [r for r in rows if r["ref"] == "phong" and r["method"] == "phong"]
+    assert float(phong[0]["mean_rel_err"]) == 0 and float(phong[0]["de2000_mean"]) == 0
+    channels = shadelib.io.read_exr(out / "images" / f"{truth[0]['image'] or truth[1]['image']}.exr")
+    assert {"interior", "silhouette", "rel_err"} <= set(channels)
+    assert list((out / "cache").glob("truth_*.npz"))
+
+    def no_render(*args, **kwargs):
+        raise AssertionError("the cached ground truth should have been used")
+
+    monkeypatch.setattr(reference, "render_ground_truth", no_render)
+    assert cli.main(["run", str(config), "--out", str(out), "--no-progress"]) == 0
+
+
+def test_unknown_reference_is_a_config_error(tmp_path: Path, capsys: pytest.CaptureFixture) -> None:
+    config = yaml.safe_load(sweep_config(tmp_path).read_text())
+    config["ref"] = ["phong", "truth"]
+    (tmp_path / "bad.yaml").write_text(yaml.safe_dump(config))
+    assert cli.main(["run", str(tmp_path / "bad.yaml"), "--out", str(tmp_path / "o")]) == 2
+    assert "ref[1]" in capsys.readouterr().err
+    assert not (tmp_path / "o").exists()
