@@ -3,7 +3,9 @@ show the same triangle (the visible part of the triangle's scanline span).
 
 Found without loops over pixels: a pixel starts a span when its left neighbour is
 uncovered, in another row, or shows another triangle; a running count of the start flags
-numbers the spans, and compressing the start and end flags lists them in order.
+numbers the spans, and compressing the start and end flags lists them in order. The same
+machinery finds runs split by any other criterion (:func:`find_runs`), such as the smooth
+runs across triangle borders of :mod:`shadelib.edges`.
 """
 
 from __future__ import annotations
@@ -45,23 +47,33 @@ class Spans:
         return np.array(self.length)
 
 
-def find_spans(gb: GBuffer) -> Spans:
-    """The spans of ``gb``, per row, left to right, top row first."""
+def find_runs(gb: GBuffer, joins_left: mi.Bool) -> Spans:
+    """Maximal runs of covered pixels along each row, split where ``joins_left`` is False.
+
+    Args:
+        joins_left: Per pixel, whether it continues the run of its left neighbour (only
+            read where both are covered and in the same row).
+    """
     idx = dr.arange(mi.UInt32, gb.pixels)
     x = idx % gb.width
-    has_left = gb.valid & (x > 0)
+    has_left = gb.valid & (x > 0) & dr.gather(mi.Bool, gb.valid, idx - 1, gb.valid & (x > 0))
     has_right = gb.valid & (x + 1 < gb.width)
-    left_same = dr.gather(mi.Bool, gb.valid, idx - 1, has_left) & (
-        dr.gather(mi.UInt32, gb.prim_id, idx - 1, has_left) == gb.prim_id)
-    right_same = dr.gather(mi.Bool, gb.valid, idx + 1, has_right) & (
-        dr.gather(mi.UInt32, gb.prim_id, idx + 1, has_right) == gb.prim_id)
-    is_start = gb.valid & ~(has_left & left_same)
-    is_end = gb.valid & ~(has_right & right_same)
+    right_joins = has_right & dr.gather(mi.Bool, gb.valid, idx + 1, has_right) & dr.gather(
+        mi.Bool, joins_left, idx + 1, has_right)
+    is_start = gb.valid & ~(has_left & joins_left)
+    is_end = gb.valid & ~right_joins
     start = dr.compress(is_start)
     end = dr.compress(is_end)
-    span = dr.cumsum(mi.UInt32(is_start)) - 1
-    span = dr.select(gb.valid, span, 0)
-    offset = dr.select(gb.valid, idx - dr.gather(mi.UInt32, start, span, gb.valid), 0)
-    spans = Spans(start=start, length=end - start + 1, pixel_span=span, pixel_offset=offset)
-    dr.eval(spans.start, spans.length, spans.pixel_span, spans.pixel_offset)
-    return spans
+    run = dr.select(gb.valid, dr.cumsum(mi.UInt32(is_start)) - 1, 0)
+    offset = dr.select(gb.valid, idx - dr.gather(mi.UInt32, start, run, gb.valid), 0)
+    runs = Spans(start=start, length=end - start + 1, pixel_span=run, pixel_offset=offset)
+    dr.eval(runs.start, runs.length, runs.pixel_span, runs.pixel_offset)
+    return runs
+
+
+def find_spans(gb: GBuffer) -> Spans:
+    """The spans of ``gb``: runs of one triangle per row, left to right, top row first."""
+    idx = dr.arange(mi.UInt32, gb.pixels)
+    has_left = gb.valid & (idx % gb.width > 0)
+    same_prim = dr.gather(mi.UInt32, gb.prim_id, idx - 1, has_left) == gb.prim_id
+    return find_runs(gb, has_left & same_prim)
