@@ -72,8 +72,11 @@ def cmd_run(args: argparse.Namespace) -> int:
             return [("-" if v is None else f"{v:g}" if isinstance(v, float) else str(v)) for v in
                     sorted(values, key=lambda v: (v is None, isinstance(v, str), v if v is not None else 0))]
 
-        axes = {name: ordered({getattr(r, name) for r in sweep.runs}) for name in
-                ("scene", "density", "width", "height", "method", "component", "n", "k", "approx", "end")}
+        from .grid import Run
+
+        fields = [f for f in Run.__dataclass_fields__ if f != "shape"]
+        axes = {name: ordered({getattr(r, name) for r in sweep.runs}) for name in fields}
+        axes = {name: values for name, values in axes.items() if values != ["-"]}
         print(f"{cfg.name}: {len(sweep.runs)} runs in {len(groups(sweep.runs))} G-buffer groups"
               f" ({len(sweep.all_runs)} before --only), references: {', '.join(cfg.ref)}")
         for name, values in axes.items():
@@ -170,6 +173,9 @@ def build_parser() -> argparse.ArgumentParser:
     plot.add_argument("--metric", default="mean_rel_err", help="mean_rel_err, p99_rel_err, max_rel_err or rmse")
     plot.add_argument("--out", help="output folder (default: plots/ beside the results file)")
     plot.set_defaults(func=cmd_plot)
+
+    from . import bench
+    bench.add_parser(sub)
     return parser
 
 

@@ -45,7 +45,8 @@ Component = Literal["diffuse", "specular", "both"]
 End = Literal["extrapolate", "clamp"]
 Approx = Literal["exact", "linear", "quadratic"] | list[float]
 Reference = Literal["phong", "ground_truth", "ground_truth_aa"]
-SWEEP_AXES = ("density", "resolution", "method", "component", "n", "k", "approx", "end")
+SWEEP_AXES = ("density", "resolution", "method", "component", "n", "k", "approx", "end", "tau", "k_max",
+              "max_angle", "max_depth")
 
 
 class ConfigError(ValueError):
@@ -102,6 +103,12 @@ class SweepCfg(_Strict):
     approx: list[Approx] = ["linear"]
     end: list[End] = ["extrapolate"]
     component: list[Component] = ["both"]
+    tau: list[Annotated[float, Field(gt=0, lt=1)]] = Field([0.01], description="adaptive: relative error tolerance")
+    k_max: list[Annotated[int, Field(ge=0, le=13, strict=True)]] = Field([4], description="adaptive: largest 2^k")
+    max_angle: list[Annotated[float, Field(ge=0, le=180)]] = Field(
+        [10.0], description="rowseg, tile, vrs: largest normal jump (degrees) still interpolated across")
+    max_depth: list[Annotated[float, Field(ge=0)]] = Field(
+        [0.05], description="rowseg, tile, vrs: largest relative depth jump still interpolated across")
     resolution: list[Annotated[int, Field(ge=8, le=8192)] | tuple[int, int]] | None = None
     density: list[int] | None = None
     zip: list[list[Literal[SWEEP_AXES]]] = []  # type: ignore[valid-type]
@@ -241,7 +248,7 @@ def _semantic_problems(cfg: Config, base: Path) -> list[tuple[str, str]]:
             problems.append((f"lights[{i}].direction", "direction must not be the zero vector"))
     widths = [r if isinstance(r, int) else r[0] for r in (cfg.sweep.resolution or [cfg.image.width])]
     k_max = min(widths).bit_length() - 1
-    for j, k in enumerate(cfg.sweep.k):
+    for j, k in [*enumerate(cfg.sweep.k)]:
         if k > k_max:
             problems.append((f"sweep.k[{j}]", f"k = {k} gives segments wider than the image ({min(widths)} px); "
                              f"allowed: 0..{k_max}"))
@@ -249,7 +256,9 @@ def _semantic_problems(cfg: Config, base: Path) -> list[tuple[str, str]]:
         if isinstance(approx, list) and not 1 <= len(approx) <= 8:
             problems.append((f"sweep.approx[{j}]", "a custom approximation needs 1 to 8 coefficients "
                              "(ascending powers of z)"))
-    run_fields = ("scene", "shape", "density", "width", "height", "method", "component", "n", "k", "approx", "end")
+    from .grid import Run
+
+    run_fields = tuple(Run.__dataclass_fields__)
     for j, selector in enumerate(cfg.images.select):
         for key in selector:
             if key not in run_fields:

@@ -16,6 +16,10 @@ from shadelib.methods import get_method
 from .config import Config
 
 
+#: Sweep axes that are parameters of some methods (each method takes those it declares).
+METHOD_PARAMS = ("k", "approx", "end", "tau", "k_max", "max_angle", "max_depth")
+
+
 @dataclass(frozen=True)
 class Run:
     """One cell of the sweep: a scene instance, a resolution, a method and its parameters."""
@@ -31,6 +35,10 @@ class Run:
     k: int | None = None
     approx: str | None = None
     end: str | None = None
+    tau: float | None = None
+    k_max: int | None = None
+    max_angle: float | None = None
+    max_depth: float | None = None
 
     @property
     def group(self) -> tuple[str, int | None, int, int]:
@@ -39,7 +47,7 @@ class Run:
 
     @property
     def params(self) -> dict[str, Any]:
-        """The method's own parameters (``k``, ``approx``, ``end``) that apply to it."""
+        """The method's own parameters (``k``, ``approx``, ``end``, ...) that apply to it."""
         out: dict[str, Any] = {}
         for name in get_method(self.method).params:
             value = getattr(self, name)
@@ -87,6 +95,10 @@ def expand(cfg: Config) -> list[Run]:
         "k": list(sweep.k),
         "approx": [encode_approx(a) for a in sweep.approx],
         "end": list(sweep.end),
+        "tau": list(sweep.tau),
+        "k_max": list(sweep.k_max),
+        "max_angle": list(sweep.max_angle),
+        "max_depth": list(sweep.max_depth),
     }
     zipped = [group for group in sweep.zip if "density" not in group]
     density_groups = [group for group in sweep.zip if "density" in group]
@@ -115,7 +127,7 @@ def expand(cfg: Config) -> list[Run]:
                 scene=scene.name, shape=scene.shape, density=density,
                 width=cell["resolution"][0], height=cell["resolution"][1],
                 method=cell["method"], component=cell["component"], n=float(cell["n"]),
-                **{p: cell[p] for p in ("k", "approx", "end") if p in takes},
+                **{p: cell[p] for p in METHOD_PARAMS if p in takes},
             )
             runs.setdefault(run.key, run)
     return list(runs.values())

@@ -2,6 +2,9 @@
 
 from __future__ import annotations
 
+import dataclasses
+import json
+
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -192,11 +195,10 @@ class Sweep:
         result, first = timing.measure(shade, counter=self.counter)
         image = result.to_numpy(gb)
         row_base = {
-            "scene": run.scene, "shape": run.shape, "density": run.density, "width": run.width,
-            "height": run.height, "method": run.method, "k": run.k, "approx": run.approx, "end": run.end,
-            "n": run.n, "component": run.component, **context,
-            "exact_evals_per_px": result.exact_evals_per_px, "compile_ms": first.compile_ms,
-            "kernels": first.kernels, "status": "ok", "error": "", "run_id": run.key,
+            **self._run_fields(run), **context,
+            "exact_evals_per_px": result.exact_evals_per_px,
+            "method_stats": json.dumps(result.stats, sort_keys=True) if result.stats else "",
+            "compile_ms": first.compile_ms, "kernels": first.kernels, "status": "ok", "error": "", "run_id": run.key,
         }
         t = self.cfg.timing
         if t.enabled:
@@ -221,11 +223,13 @@ class Sweep:
             rows.append(row)
         return rows
 
+    @staticmethod
+    def _run_fields(run: Run) -> dict:
+        return dataclasses.asdict(run)
+
     def _record_failure(self, run: Run, store: ResultsStore, summary: SweepSummary, bar: tqdm, message: str) -> None:
         store.append([{
-            "scene": run.scene, "shape": run.shape, "density": run.density, "width": run.width,
-            "height": run.height, "method": run.method, "k": run.k, "approx": run.approx, "end": run.end,
-            "n": run.n, "component": run.component, "ref": ",".join(self.cfg.ref), "status": "failed",
+            **self._run_fields(run), "ref": ",".join(self.cfg.ref), "status": "failed",
             "error": message.replace("\n", " "), "run_id": run.key,
         }])
         summary.failed += 1

@@ -16,11 +16,12 @@ from typing import Any
 
 #: Columns in the order they are written; rows may not add others.
 COLUMNS = (
-    "scene", "shape", "density", "triangles", "width", "height", "method", "k", "approx", "end", "n",
+    "scene", "shape", "density", "triangles", "width", "height", "method", "k", "approx", "end", "tau", "k_max",
+    "max_angle", "max_depth", "n",
     "component", "lights", "ref", "max_rel_err", "mean_rel_err", "p99_rel_err", "max_abs_err", "rmse", "psnr",
     "n_rel_excluded", "interior_px", "silhouette_px", "outside_model_px", "sil_mean_rel_err", "sil_max_abs_err",
     "sil_rmse", "de2000_mean", "de2000_p95", "de2000_max", "flip_mean", "ssim", "covered_px", "mean_span_px", "time_ms", "time_ms_min", "time_ms_max", "wall_ms",
-    "compile_ms", "kernels", "time_ms_phong", "speedup", "exact_evals_per_px", "backend", "image", "status",
+    "compile_ms", "kernels", "time_ms_phong", "speedup", "exact_evals_per_px", "method_stats", "backend", "image", "status",
     "error", "run_id",
 )
 

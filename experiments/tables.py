@@ -9,7 +9,8 @@ from tabulate import tabulate
 
 FORMATS = ("md", "csv", "latex")
 DEFAULT_BY = ("ref", "component", "n")
-ROW_KEYS = ("scene", "density", "triangles", "width", "method", "k", "approx", "end")
+ROW_KEYS = ("scene", "density", "triangles", "width", "method", "k", "approx", "end", "tau", "k_max", "max_angle",
+            "max_depth")
 VALUE_COLUMNS = ("mean_rel_err", "p99_rel_err", "max_rel_err", "psnr", "exact_evals_per_px", "time_ms", "speedup")
 
 
@@ -52,7 +53,8 @@ def tables(df: pd.DataFrame, *, by: list[str] | tuple[str, ...] = DEFAULT_BY,
     return out
 
 
-METHOD_ORDER = {"flat": 0, "gouraud": 1, "phong": 2, "segment": 3, "dichotomy": 4}
+METHOD_ORDER = {"flat": 0, "gouraud": 1, "phong": 2, "segment": 3, "dichotomy": 4, "adaptive": 5, "rowseg": 6,
+                "tile": 7, "vrs": 8}
 
 
 def _sort_key(column: pd.Series) -> pd.Series:

@@ -37,16 +37,17 @@ import drjit as dr
 import mitsuba as mi
 import numpy as np
 
-from .gbuffer import GBuffer, light_vector, triangle_at_pixel
+from .gbuffer import GBuffer, triangle_at_pixel
 from .methods.layout import end_point_values, pixel_segments, segment_layout
 from .scene import Light, Material, PointLight
-from .shading import irradiance, shade
+from .shading import shade
 from .spans import Spans
 
 __all__ = [
-    "CAUSES", "LightGeometry", "SegmentErrors", "SegmentGeometry", "classify", "diffuse_bound",
-    "light_geometry", "model_normals", "model_normals_unscaled", "model_reference", "pixel_relative_error", "predicted_errors",
-    "segment_errors", "segment_geometry", "segment_max", "segment_min", "specular_bound",
+    "CAUSES", "LightGeometry", "SegmentErrors", "SegmentGeometry", "angle_between", "classify",
+    "diffuse_bound", "end_values", "light_geometry", "model_normals", "model_normals_unscaled",
+    "model_reference", "pixel_relative_error", "predicted_errors", "segment_errors", "segment_geometry",
+    "segment_max", "segment_min", "specular_bound",
 ]
 
 #: Causes assigned to a segment whose error exceeds the bound, in the order tested.
@@ -374,7 +375,7 @@ def model_reference(geom: SegmentGeometry, lights: tuple[Light, ...] | list[Ligh
 
 
 def predicted_errors(geom: SegmentGeometry, lg: LightGeometry, component: str, n: float,
-                     mask: np.ndarray | None = None) -> np.ndarray:
+                     mask: np.ndarray | None = None, *, parameter: str = "model") -> np.ndarray:
     """The analysis' error of each segment, from its end scalars alone (float64).
 
     Treats L and H as constant along the segment and the exact normal as the normalised
@@ -384,18 +385,25 @@ def predicted_errors(geom: SegmentGeometry, lg: LightGeometry, component: str, n
     pixels selected by ``mask`` (default: all; pass ``np.isfinite(errors.pixel_rel)`` to use
     the pixels that passed the reference threshold). For the diffuse term without clamping
     this is ``max_t 1 − |m(t)| ≤ 1 − cos(ξ/2)``, for a centred highlight ``≤ 1 − cos^n(ξ/2)``.
+
+    With ``parameter="phong"`` the exact value is taken at Phong's own parameter ``s`` of
+    each pixel (:attr:`SegmentGeometry.s`) instead of at ``t``: that predicts the error
+    against Phong when L and V are constant (orthographic camera, directional light).
     """
     if component not in ("diffuse", "specular"):
         raise ValueError(f"component must be 'diffuse' or 'specular', got {component!r}")
+    if parameter not in ("model", "phong"):
+        raise ValueError(f"parameter must be 'model' or 'phong', got {parameter!r}")
     seg, t = geom.seg, geom.t
-    m_len = np.linalg.norm(model_normals_unscaled(geom), axis=1)
+    u = t if parameter == "model" else geom.s
+    m_len = np.linalg.norm((1.0 - u)[:, None] * geom.n_l[seg] + u[:, None] * geom.n_r[seg], axis=1)
     d_l, d_r = lg.nl_l[seg], lg.nl_r[seg]
-    d = ((1.0 - t) * d_l + t * d_r) / m_len
+    d = ((1.0 - u) * d_l + u * d_r) / m_len
     if component == "diffuse":
         f_l, f_r, exact = np.maximum(d_l, 0.0), np.maximum(d_r, 0.0), np.maximum(d, 0.0)
     else:
         s_l, s_r = lg.nh_l[seg], lg.nh_r[seg]
-        s = ((1.0 - t) * s_l + t * s_r) / m_len
+        s = ((1.0 - u) * s_l + u * s_r) / m_len
         f_l = np.where(d_l > 0, np.maximum(s_l, 0.0) ** n, 0.0)
         f_r = np.where(d_r > 0, np.maximum(s_r, 0.0) ** n, 0.0)
         exact = np.where(d > 0, np.maximum(s, 0.0) ** n, 0.0)
@@ -442,3 +450,15 @@ def classify(above: np.ndarray, clamped: np.ndarray, predicted_above: np.ndarray
         rest &= ~hit
     code[rest] = 3
     return code
+
+
+def end_values(gb: GBuffer, spans: Spans, geom: SegmentGeometry, lights: tuple[Light, ...] | list[Light],
+               material: Material, component: str) -> tuple[np.ndarray, np.ndarray]:
+    """The exact colours ``(I_l, I_r)`` at every segment's two end points, ``(S, 3)`` each.
+
+    Evaluated as the methods evaluate them (same layout, same end-point normals, L and V).
+    """
+    layout = segment_layout(gb, spans, geom.k, geom.end)
+    (colour,) = end_point_values(gb, layout, lambda n, p, v: (shade(n, p, v, tuple(lights), material, component),))
+    c = _np3(colour)
+    return c[geom.left], c[geom.left + 1]

@@ -1,10 +1,13 @@
 """Kernel timing with Dr.Jit's kernel history.
 
 A method's time is the sum of ``execution_time`` over the kernels one invocation launches
-(what the device spent computing, without Python tracing); the wall time of the call is
-kept beside it, and JIT compilation (``codegen_time + backend_time`` of kernels that were
-not cache hits) is reported separately. Methods compared with each other are timed
-interleaved (A B A B …) in one process, so that drift affects them alike.
+(what the device spent computing, without Python tracing): its JIT kernels and also the
+memsets, reductions and compressions Dr.Jit launches for it (a scatter into a zeroed
+array costs a memset). The wall time of the call is kept beside it, and JIT compilation
+(``codegen_time + backend_time`` of kernels not found in this process's kernel cache:
+compiled now, or loaded from the on-disk cache) is reported separately. Methods compared
+with each other are timed interleaved (A B A B …) in one process, so that drift affects
+them alike.
 """
 
 from __future__ import annotations
@@ -12,7 +15,7 @@ from __future__ import annotations
 import statistics
 import time
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any
 
 import drjit as dr
@@ -20,18 +23,21 @@ import drjit as dr
 
 @dataclass(frozen=True)
 class Measurement:
-    """One timed call: kernel time, wall time, compile time (ms), kernels launched and compiled."""
+    """One timed call: kernel time, wall time, compile time (ms), JIT kernels launched and
+    compiled, and per launch ``(type, size, ms)`` (``parts``, in launch order)."""
 
     kernel_ms: float
     wall_ms: float
     compile_ms: float
     kernels: int
     compiles: int
+    parts: tuple[tuple[str, int, float], ...] = ()
 
 
 @dataclass(frozen=True)
 class TimingStats:
-    """Median, min and max kernel time over repeats, plus the first call's compile time."""
+    """Median, min and max kernel time over repeats, plus the first call's compile time and
+    number of compiled kernels; ``samples`` holds the timed calls."""
 
     median_ms: float
     min_ms: float
@@ -40,6 +46,8 @@ class TimingStats:
     compile_ms: float
     kernels: int
     repeats: int
+    compiles: int = 0
+    samples: tuple[Measurement, ...] = field(default=(), repr=False)
 
 
 class KernelCounter:
@@ -63,14 +71,17 @@ def measure(fn: Callable[[], Any], *, counter: KernelCounter | None = None) -> t
     result = fn()
     dr.sync_thread()
     wall = (time.perf_counter() - start) * 1e3
-    history = [h for h in dr.kernel_history() if h.get("type") == dr.KernelType.JIT]
-    compiled = [h for h in history if not h.get("cache_hit", True)]
+    launches = dr.kernel_history()
+    history = [h for h in launches if h.get("type") == dr.KernelType.JIT]
+    compiled = [h for h in history if not h.get("cache_hit", True) or h.get("cache_disk", False)]
     m = Measurement(
-        kernel_ms=sum(h.get("execution_time", 0.0) for h in history),
+        kernel_ms=sum(h.get("execution_time", 0.0) for h in launches),
         wall_ms=wall,
         compile_ms=sum(h.get("codegen_time", 0.0) + h.get("backend_time", 0.0) for h in compiled),
         kernels=len(history),
         compiles=len(compiled),
+        parts=tuple((str(h.get("type")).rsplit(".", 1)[-1], int(h.get("size", 0)), h.get("execution_time", 0.0))
+                    for h in launches),
     )
     if counter is not None:
         counter.add(m)
@@ -105,6 +116,6 @@ def compare(fns: dict[str, Callable[[], Any]], *, warmup: int = 1, repeats: int 
         out[name] = TimingStats(
             median_ms=statistics.median(times), min_ms=min(times), max_ms=max(times),
             wall_ms=statistics.median(m.wall_ms for m in ms), compile_ms=first[name].compile_ms,
-            kernels=ms[0].kernels, repeats=repeats,
+            kernels=ms[0].kernels, repeats=repeats, compiles=first[name].compiles, samples=tuple(ms),
         )
     return out

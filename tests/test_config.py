@@ -9,7 +9,7 @@ from typing import Any
 import pytest
 import yaml
 
-from experiments.config import Config, ConfigError, key_path, load_config
+from experiments.config import Config, ConfigError, SweepCfg, key_path, load_config
 
 ROOT = Path(__file__).resolve().parent.parent
 
@@ -167,7 +167,9 @@ def test_duplicate_scene_name(tmp_path: Path) -> None:
 
 def test_unknown_key_lists_allowed_keys(tmp_path: Path) -> None:
     (msg,) = problems(tmp_path, variant(**{"sweep.bogus": 1}))
-    assert "allowed: method, k, n, approx, end, component, resolution, density, zip" in msg
+    allowed = msg.split("allowed: ")[1].split(", ")
+    assert set(allowed) == set(SweepCfg.model_fields)
+    assert {"method", "k", "n", "approx", "end", "component", "resolution", "density", "zip"} <= set(allowed)
 
 
 def test_k_limit_follows_sweep_resolution(tmp_path: Path) -> None:

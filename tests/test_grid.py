@@ -179,7 +179,7 @@ def test_quick_yaml_expansion() -> None:
 def test_run_key_is_stable_text() -> None:
     run = Run(scene="s", shape="uv_sphere", density=8, width=64, height=64, method="phong", component="both", n=10.0)
     assert run.key == ("scene=s|shape=uv_sphere|density=8|width=64|height=64|method=phong|component=both|"
-                       "n=10.0|k=|approx=|end=")
+                       "n=10.0|k=|approx=|end=|tau=|k_max=|max_angle=|max_depth=")
 
 
 # --- --only filtering and image selectors ------------------------------------------------

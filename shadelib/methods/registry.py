@@ -4,7 +4,7 @@ material, component, its own parameters) to an image and a count of exact evalua
 from __future__ import annotations
 
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import drjit as dr
 import mitsuba as mi
@@ -24,11 +24,13 @@ class ShadingResult:
         image: ``W · H`` RGB values.
         exact_evals: Number of exact evaluations of the shading model the method made.
         covered: Number of covered pixels.
+        stats: What else a method reports about its choices (e.g. segment lengths).
     """
 
     image: mi.Color3f
     exact_evals: int
     covered: int
+    stats: dict = field(default_factory=dict)
 
     @property
     def exact_evals_per_px(self) -> float:

@@ -1,0 +1,664 @@
+"""``shadelab bench``: kernel timings of every method against its baselines and its memory roofline.
+
+Every comparison is timed in one process on one G-buffer already in memory, interleaved
+(A B A B …, :func:`shadelib.timing.compare`): a method's time is the median over repeats of
+the summed Dr.Jit kernel ``execution_time`` of one call (its JIT kernels and the memsets it
+launches), after warm-up; the NumPy baseline, which launches no kernels, is timed by the
+wall clock. ``speedup = time_ms_phong / time_ms`` in the same group, ``x_roofline = time_ms
+/ roofline_ms`` with the roofline of :mod:`shadelib.roofline` timed in the same group.
+
+Sections (``--sections``): ``lights`` (every method and baseline against the light count),
+``k`` (segment length), ``paper`` (the paper's diffuse-only table), ``design`` (a thread per
+pixel against a thread per segment, and floors: the powers and gathers alone),
+``resolution`` and ``triangles`` (scaling, and where the combined methods stop paying off),
+``compiles`` (a sweep over n, k_d, k_s and lights compiles each kernel once).
+
+Outputs in ``--out`` (``results/bench``): ``bench.csv``, ``compiles.csv``, ``bench.md``,
+``manifest.json`` and ``plots/``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import time
+from collections.abc import Callable
+from dataclasses import asdict, dataclass, replace
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pandas as pd
+
+SECTIONS = ("lights", "k", "paper", "design", "resolution", "triangles", "compiles")
+COLUMNS = (
+    "section", "scene", "density", "triangles", "width", "height", "covered_px", "mean_span_px",
+    "median_span_px", "px_in_spans_ge32", "method", "variant", "k", "approx", "threads", "component",
+    "lights", "n", "time_ms", "time_ms_min", "time_ms_max", "wall_ms", "compile_ms", "compiles", "kernels",
+    "end_ms", "interp_ms", "time_ms_phong", "speedup", "roofline_ms", "x_roofline", "interp_roofline_ms",
+    "x_roofline_interp", "bytes_min_mb", "exact_evals_per_px", "repeats", "backend", "device",
+)
+
+
+@dataclass(frozen=True)
+class Plan:
+    """What one bench run measures (see :data:`FULL` and :data:`QUICK`)."""
+
+    width: int = 1024
+    density: int = 32
+    light_counts: tuple[int, ...] = (1, 2, 4, 8)
+    k_values: tuple[int, ...] = (1, 2, 3, 4, 5)
+    k_lights: tuple[int, ...] = (1, 4)
+    resolutions: tuple[int, ...] = (256, 512, 1024, 2048)
+    densities: tuple[int, ...] = (8, 16, 32, 64, 128, 256, 512, 1024)
+    scaling_lights: tuple[int, ...] = (1, 4)
+    compile_values: int = 20
+    warmup: int = 2
+    repeats: int = 15
+    numpy: bool = True
+    sections: tuple[str, ...] = SECTIONS
+
+
+FULL = Plan()
+QUICK = Plan(width=512, light_counts=(1, 4), k_values=(1, 3), resolutions=(256, 512), densities=(16, 64, 256),
+             compile_values=5, warmup=1, repeats=5)
+
+#: The target scene: a UV sphere of 32 slices (960 triangles) filling most of the frame.
+CAMERA = {"origin": (0.0, 0.0, 3.0), "target": (0.0, 0.0, 0.0), "fov": 35.0}
+MATERIAL = {"kd": 0.7, "ks": 0.3, "n": 20.0}
+
+
+def light_set(count: int) -> tuple:
+    """The first ``count`` of eight lights; four are three directional lights and a point light."""
+    import shadelib as sl
+
+    lights = (
+        sl.DirectionalLight((-1.0, -1.0, -1.0), 1.0),
+        sl.DirectionalLight((1.0, 0.2, -0.5), 0.5),
+        sl.DirectionalLight((0.0, 1.0, -1.0), 0.3),
+        sl.PointLight((2.0, 2.0, 3.0), 10.0),
+        sl.DirectionalLight((0.5, -1.0, -0.3), 0.4),
+        sl.PointLight((-2.0, 1.0, 3.0), 8.0),
+        sl.DirectionalLight((-0.3, 0.4, -1.0), 0.3),
+        sl.DirectionalLight((0.0, -0.5, -1.0), 0.2),
+    )
+    if not 1 <= count <= len(lights):
+        raise ValueError(f"light count must be in [1, {len(lights)}], got {count}")
+    return lights[:count]
+
+
+@dataclass(frozen=True)
+class Variant:
+    """A method with its parameters, as timed."""
+
+    method: str
+    k: int | None = None
+    approx: str | None = None
+    threads: str | None = None
+    component: str = "both"
+
+    @property
+    def label(self) -> str:
+        parts = [self.method] + ([f"k={self.k}"] if self.k is not None else []) + ([self.approx] if self.approx else [])
+        parts += [f"{self.threads}-threads"] if self.threads else []
+        return " ".join(parts + ([self.component] if self.component != "both" else []))
+
+    @property
+    def combined(self) -> bool:
+        return self.method in ("segment", "dichotomy")
+
+
+PHONG = Variant("phong")
+
+
+def seg(k: int = 3, **kw) -> Variant:
+    return Variant("segment", k=k, **kw)
+
+
+def dich(k: int = 3, approx: str = "linear", **kw) -> Variant:
+    return Variant("dichotomy", k=k, approx=approx, **kw)
+
+
+@dataclass
+class Frame:
+    """A rendered G-buffer with its spans and the numbers that describe it."""
+
+    density: int
+    width: int
+    gb: Any
+    spans: Any
+    info: dict
+    numpy_gb: Any = None
+
+
+def render(density: int, width: int) -> Frame:
+    import shadelib as sl
+
+    gb = sl.render_gbuffer(sl.Scene(sl.uv_sphere(density), sl.Camera(width=width, height=width, **CAMERA)))
+    spans = sl.find_spans(gb)
+    lengths = spans.lengths()
+    info = {"scene": "sphere", "density": density, "triangles": gb.triangles, "width": gb.width,
+            "height": gb.height, "covered_px": gb.covered, "mean_span_px": float(lengths.mean()),
+            "median_span_px": float(np.median(lengths)),
+            "px_in_spans_ge32": float(lengths[lengths >= 32].sum() / lengths.sum())}
+    return Frame(density, width, gb, spans, info)
+
+
+class Bench:
+    """Runs the sections of a :class:`Plan` and collects rows."""
+
+    def __init__(self, plan: Plan, *, progress: bool = True) -> None:
+        import drjit as dr
+        import mitsuba as mi
+
+        from . import manifest
+        from shadelib import timing
+
+        self.plan = plan
+        self.progress = progress
+        self.rows: list[dict] = []
+        self.compile_rows: list[dict] = []
+        self.frames: dict[tuple[int, int], Frame] = {}
+        self.counter = timing.KernelCounter()
+        self.backend = mi.variant()
+        self.device = (manifest.gpu_model() or "GPU") if self.backend.startswith("cuda") else manifest.cpu_model()
+        self._dr = dr
+
+    # --- frames and callables -------------------------------------------------------------
+
+    def frame(self, density: int, width: int) -> Frame:
+        key = (density, width)
+        if key not in self.frames:
+            if len(self.frames) > 2:  # keep memory bounded across the scaling sweeps
+                self.frames.pop(next(k for k in self.frames if k != (self.plan.density, self.plan.width)), None)
+            self.frames[key] = render(density, width)
+        return self.frames[key]
+
+    def shader(self, f: Frame, v: Variant, lights: tuple, material) -> Callable:
+        import shadelib as sl
+        from shadelib.methods import get_method
+
+        if v.method == "numpy":
+            from shadelib.numpy_phong import numpy_gbuffer, shade_numpy
+
+            if f.numpy_gb is None:
+                f.numpy_gb = numpy_gbuffer(f.gb)
+            return lambda: shade_numpy(f.numpy_gb, lights, material, v.component)
+        if v.method in ("power_floor", "gather_floor"):
+            from shadelib import roofline as rl
+            from shadelib.methods.layout import segment_layout
+
+            if v.method == "power_floor":
+                return rl.power_floor(f.gb, len(lights))
+            layout = segment_layout(f.gb, f.spans, v.k, "extrapolate")
+            return rl.gather_floor(f.gb, layout, rl.end_point_scalars("dichotomy", lights))
+        params = {key: value for key, value in (("k", v.k), ("approx", v.approx)) if value is not None}
+        if v.threads is None:
+            return lambda: sl.shade_image(f.gb, f.spans, v.method, lights=lights, material=material,
+                                          component=v.component, **params)
+        fn = get_method(v.method).fn
+
+        def call():
+            result = fn(f.gb, f.spans, lights=lights, material=material, component=v.component,
+                        threads=v.threads, **params)
+            self._dr.eval(result.image)
+            return result
+        return call
+
+    # --- one interleaved group --------------------------------------------------------------
+
+    def group(self, section: str, f: Frame, variants: list[Variant], light_count: int, bar=None) -> None:
+        """Time ``variants`` (and Phong, and every roofline) interleaved on frame ``f``."""
+        import shadelib as sl
+        from shadelib import roofline as rl
+        from shadelib import timing
+
+        lights = light_set(light_count)
+        material = sl.Material(**MATERIAL)
+        if PHONG not in variants:
+            variants = [PHONG, *variants]
+        fns: dict[str, Callable] = {}
+        roofs: dict[str, Any] = {}
+        roof_of: dict[Variant, str | None] = {}
+        for v in variants:
+            fns[v.label] = self.shader(f, v, lights, material)
+            roof_method = "phong" if v.method == "numpy" else v.method
+            if roof_method in ("phong", "gouraud", "flat", "segment", "dichotomy"):
+                roof = rl.roofline(roof_method, f.gb, f.spans, lights, k=v.k or 0)
+                key = f"roofline {roof_method}" + (f" k={v.k}" if v.k is not None else "")
+                roofs[key], roof_of[v] = roof, key
+                fns.setdefault(key, roof.run)
+            else:
+                roof_of[v] = None
+        stats = timing.compare(fns, warmup=self.plan.warmup, repeats=self.plan.repeats, counter=self.counter)
+        phong_ms = stats[PHONG.label].median_ms
+        for v in variants:
+            st = stats[v.label]
+            numpy_call = v.method == "numpy"
+            times = [m.wall_ms if numpy_call else m.kernel_ms for m in st.samples]
+            row = {**f.info, "section": section, "method": v.method, "variant": v.label, "k": v.k,
+                   "approx": v.approx, "threads": v.threads or ("pixel" if v.combined else None),
+                   "component": v.component, "lights": light_count, "n": MATERIAL["n"],
+                   "time_ms": float(np.median(times)), "time_ms_min": min(times), "time_ms_max": max(times),
+                   "wall_ms": st.wall_ms, "compile_ms": st.compile_ms, "compiles": st.compiles,
+                   "kernels": st.kernels, "repeats": st.repeats, "backend": self.backend, "device": self.device}
+            if v.combined:
+                ends = [next(ms for kind, size, ms in m.parts if kind == "JIT") for m in st.samples]
+                row["end_ms"] = float(np.median(ends))
+                row["interp_ms"] = float(np.median([m.kernel_ms - e for m, e in zip(st.samples, ends)]))
+                row["exact_evals_per_px"] = self._exact_evals(f, v)
+            elif v.method in ("phong", "numpy"):
+                row["exact_evals_per_px"] = 1.0
+            row["time_ms_phong"] = phong_ms
+            row["speedup"] = phong_ms / row["time_ms"] if row["time_ms"] > 0 else math.nan
+            key = roof_of[v]
+            if key is not None:
+                rs = stats[key]
+                row["roofline_ms"] = rs.median_ms
+                row["x_roofline"] = row["time_ms"] / rs.median_ms
+                row["bytes_min_mb"] = roofs[key].bytes / 1e6
+                if v.combined:
+                    pixel = [[ms for kind, size, ms in m.parts if kind == "JIT"][-1] for m in rs.samples]
+                    row["interp_roofline_ms"] = float(np.median(pixel))
+                    row["x_roofline_interp"] = row["interp_ms"] / row["interp_roofline_ms"]
+            self.rows.append(row)
+        if bar is not None:
+            bar.update(1)
+
+    def _exact_evals(self, f: Frame, v: Variant) -> float:
+        from shadelib.methods.layout import segment_layout
+
+        return segment_layout(f.gb, f.spans, v.k, "extrapolate").exact_evals / f.gb.covered
+
+    # --- sections --------------------------------------------------------------------------
+
+    def groups(self) -> list[tuple[str, Callable]]:
+        """Every interleaved group of the plan, as (section, thunk)."""
+        p = self.plan
+        out: list[tuple[str, Callable]] = []
+        target = (p.density, p.width)
+        if "lights" in p.sections:
+            methods = [Variant("flat"), Variant("gouraud"), PHONG] + ([Variant("numpy")] if p.numpy else [])
+            methods += [seg(3), dich(3)]
+            for count in p.light_counts:
+                out.append(("lights", lambda bar, c=count, m=methods: self.group("lights", self.frame(*target), m, c, bar)))
+        if "k" in p.sections:
+            variants = [v for k in p.k_values for v in (seg(k), dich(k))]
+            for count in p.k_lights:
+                out.append(("k", lambda bar, c=count, vs=variants: self.group("k", self.frame(*target), vs, c, bar)))
+        if "paper" in p.sections:
+            variants = [Variant("phong", component="diffuse")] + [
+                v for k in (2, 3) for v in (seg(k, component="diffuse"), dich(k, "exact", component="diffuse"),
+                                            dich(k, "linear", component="diffuse"))]
+            out.append(("paper", lambda bar, vs=variants: self._paper_group(self.frame(*target), vs, bar)))
+        if "design" in p.sections:
+            variants = [seg(3, threads="pixel"), seg(3, threads="segment"), dich(3, threads="pixel"),
+                        dich(3, threads="segment"), Variant("power_floor"), Variant("gather_floor", k=3)]
+            for count in p.k_lights:
+                out.append(("design", lambda bar, c=count, vs=variants: self.group("design", self.frame(*target), vs, c, bar)))
+        scaling = [seg(3), dich(3)]
+        if "resolution" in p.sections:
+            for width in p.resolutions:
+                for count in p.scaling_lights:
+                    out.append(("resolution", lambda bar, w=width, c=count:
+                                self.group("resolution", self.frame(p.density, w), scaling, c, bar)))
+        if "triangles" in p.sections:
+            for density in p.densities:
+                for count in p.scaling_lights:
+                    out.append(("triangles", lambda bar, d=density, c=count:
+                                self.group("triangles", self.frame(d, p.width), [seg(2), *scaling], c, bar)))
+        if "compiles" in p.sections:
+            out.append(("compiles", lambda bar: self.compiles(bar)))
+        return out
+
+    def _paper_group(self, f: Frame, variants: list[Variant], bar) -> None:
+        """The paper's table: diffuse term only, one light, speed-up against diffuse Phong."""
+        start = len(self.rows)
+        self.group("paper", f, variants, 1, bar)
+        phong = next(r for r in self.rows[start:] if r["variant"] == variants[0].label)
+        for row in self.rows[start:]:
+            if row["variant"] == PHONG.label:
+                row["section"] = "paper-reference"
+            row["time_ms_phong"] = phong["time_ms"]
+            row["speedup"] = phong["time_ms"] / row["time_ms"]
+
+    def compiles(self, bar=None) -> None:
+        """Shade one small frame with many values of n, k_d, k_s and the lights' directions and
+        intensities; count the kernels each call compiles (or loads from disk)."""
+        import shadelib as sl
+        from shadelib import timing
+
+        f = self.frame(self.plan.density, min(self.plan.width, 128))
+        count = self.plan.compile_values
+        values = np.linspace(1.0, 200.0, count)
+        variants = [Variant("flat"), Variant("gouraud"), PHONG] + [seg(k) for k in (2, 3)] + [dich(k) for k in (2, 3)]
+        for v in variants:
+            per_call = []
+            for i, n in enumerate(values):
+                material = sl.Material(kd=0.3 + 0.5 * i / count, ks=0.5 - 0.3 * i / count, n=float(n))
+                lights = (sl.DirectionalLight((-1.0, -1.0 + i / count, -1.0), 1.0 + i),
+                          sl.PointLight((2.0, 2.0 - i / count, 3.0), 10.0 + i))
+                _, m = timing.measure(self.shader(f, v, lights, material), counter=self.counter)
+                per_call.append(m)
+            self.compile_rows.append({
+                "method": v.method, "variant": v.label, "k": v.k, "calls": count,
+                "kernels_per_call": per_call[0].kernels, "compiles_first_call": per_call[0].compiles,
+                "compiles_later_calls": sum(m.compiles for m in per_call[1:]),
+                "compile_ms_first_call": per_call[0].compile_ms, "backend": self.backend,
+            })
+        if bar is not None:
+            bar.update(1)
+
+    def run(self) -> None:
+        from tqdm import tqdm
+
+        todo = self.groups()
+        with tqdm(total=len(todo), desc="bench", unit="group", disable=not self.progress) as bar:
+            for section, thunk in todo:
+                bar.set_postfix_str(section)
+                thunk(bar)
+
+
+# --- reports --------------------------------------------------------------------------------
+
+
+def frame_table(df: pd.DataFrame, columns: list[str], floatfmt: str = ".3g") -> str:
+    from tabulate import tabulate
+
+    return tabulate(df[columns], headers=columns, tablefmt="github", floatfmt=floatfmt, showindex=False) + "\n"
+
+
+def crossover(df: pd.DataFrame) -> pd.DataFrame:
+    """Per variant and light count of the ``triangles`` section: the mean span (px) below
+    which the method is slower than Phong (log-linear interpolation of speed-up = 1)."""
+    rows = []
+    part = df[(df["section"] == "triangles") & (df["method"].isin(["segment", "dichotomy"]))]
+    for (variant, lights), sub in part.groupby(["variant", "lights"], sort=True):
+        sub = sub.sort_values("mean_span_px")
+        span, speed = sub["mean_span_px"].to_numpy(), sub["speedup"].to_numpy()
+        found = math.nan
+        for i in range(len(span) - 1, 0, -1):
+            if (speed[i] - 1) * (speed[i - 1] - 1) <= 0 and speed[i] != speed[i - 1]:
+                a = (1 - speed[i - 1]) / (speed[i] - speed[i - 1])
+                found = float(math.exp(math.log(span[i - 1]) + a * (math.log(span[i]) - math.log(span[i - 1]))))
+                break
+        note = ("faster everywhere" if np.all(speed >= 1) else "slower everywhere" if np.all(speed < 1) else "")
+        rows.append({"variant": variant, "lights": lights, "crossover_mean_span_px": found,
+                     "speedup_at_longest_spans": speed[-1], "speedup_at_shortest_spans": speed[0],
+                     "shortest_mean_span_px": span[0], "longest_mean_span_px": span[-1], "note": note})
+    return pd.DataFrame(rows)
+
+
+def targets(df: pd.DataFrame, plan: Plan) -> pd.DataFrame:
+    """The issue's targets, measured (``lights`` and ``k`` sections at the target resolution)."""
+    rows = []
+    main = df[df["section"] == "lights"]
+
+    def pick(variant: str, lights: int):
+        sel = main[(main["variant"] == variant) & (main["lights"] == lights)]
+        return sel.iloc[0] if len(sel) else None
+
+    for variant in ("segment k=3", "dichotomy k=3 linear"):
+        for lights, goal in ((4, 2.1), (1, 1.0)):
+            r = pick(variant, lights)
+            if r is not None:
+                rows.append({"target": f"{variant} vs phong, {lights} light(s), diffuse+specular",
+                             "goal": f">= {goal}x", "measured": f"{r['speedup']:.2f}x",
+                             "met": "yes" if r["speedup"] >= goal else "no"})
+        for lights in sorted(main["lights"].unique()):
+            r = pick(variant, int(lights))
+            if r is not None and pd.notna(r.get("x_roofline_interp")):
+                rows.append({"target": f"{variant} interpolation kernel vs its roofline, {int(lights)} light(s)",
+                             "goal": "<= 2x", "measured": f"{r['x_roofline_interp']:.2f}x",
+                             "met": "yes" if r["x_roofline_interp"] <= 2 else "no"})
+    for lights in sorted(main["lights"].unique()):
+        r, numpy_row = pick("phong", int(lights)), pick("numpy", int(lights))
+        if r is not None and numpy_row is not None:
+            ratio = numpy_row["time_ms"] / r["time_ms"]
+            rows.append({"target": f"Dr.Jit phong vs NumPy phong, {int(lights)} light(s)", "goal": ">= 10x",
+                         "measured": f"{ratio:.1f}x", "met": "yes" if ratio >= 10 else "no"})
+    return pd.DataFrame(rows)
+
+
+def write_plots(df: pd.DataFrame, out: Path) -> list[Path]:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    out.mkdir(parents=True, exist_ok=True)
+    paths = []
+
+    def finish(fig, ax, name, title, xlabel, ylabel, *, logx=False, logy=False, one=True):
+        if one:
+            ax.axhline(1.0, color="grey", lw=0.8, ls="--")
+        ax.set_title(title, fontsize=9)
+        ax.set_xlabel(xlabel)
+        ax.set_ylabel(ylabel)
+        if logx:
+            ax.set_xscale("log", base=2)
+        if logy:
+            ax.set_yscale("log")
+        ax.grid(True, which="both", alpha=0.3)
+        ax.legend(fontsize=7, loc="best")
+        fig.tight_layout()
+        fig.savefig(out / name, dpi=110)
+        plt.close(fig)
+        paths.append(out / name)
+
+    comb = df[df["method"].isin(["segment", "dichotomy", "flat", "gouraud", "numpy"])]
+    part = comb[comb["section"] == "lights"]
+    if part["lights"].nunique() > 1:
+        fig, ax = plt.subplots(figsize=(6, 4.5))
+        for variant, sub in part.groupby("variant", sort=True):
+            sub = sub.sort_values("lights")
+            ax.plot(sub["lights"], sub["speedup"], "o-", label=variant, ms=4)
+        finish(fig, ax, "speedup_vs_lights.png", "speed-up over per-pixel phong against the number of lights",
+               "lights", "speed-up (kernel time ratio)", logy=True)
+    part = df[(df["section"] == "k") & df["method"].isin(["segment", "dichotomy"])]
+    if part["k"].nunique() > 1:
+        fig, ax = plt.subplots(figsize=(6, 4.5))
+        for (method, lights), sub in part.groupby(["method", "lights"], sort=True):
+            sub = sub.sort_values("k")
+            ax.plot(sub["k"], sub["speedup"], "o-", label=f"{method}, {lights} light(s)", ms=4)
+        finish(fig, ax, "speedup_vs_k.png", "speed-up over per-pixel phong against k (segments of 2^k pixels)",
+               "k", "speed-up (kernel time ratio)")
+    part = df[(df["section"] == "triangles") & df["method"].isin(["segment", "dichotomy"])]
+    if part["triangles"].nunique() > 1:
+        for x, name, xlabel in (("triangles", "speedup_vs_triangles.png", "triangles"),
+                                ("mean_span_px", "speedup_vs_span.png", "mean span length (pixels)")):
+            fig, ax = plt.subplots(figsize=(6, 4.5))
+            for (variant, lights), sub in part.groupby(["variant", "lights"], sort=True):
+                sub = sub.sort_values(x)
+                ax.plot(sub[x], sub["speedup"], "o-", label=f"{variant}, {lights} light(s)", ms=4)
+            finish(fig, ax, name, f"speed-up over per-pixel phong against {xlabel}", xlabel,
+                   "speed-up (kernel time ratio)", logx=True)
+    part = df[df["section"] == "resolution"]
+    if part["width"].nunique() > 1:
+        fig, ax = plt.subplots(figsize=(6, 4.5))
+        for (variant, lights), sub in part.groupby(["variant", "lights"], sort=True):
+            sub = sub.sort_values("width")
+            ax.plot(sub["width"] * sub["height"], sub["time_ms"], "o-", label=f"{variant}, {lights} light(s)", ms=4)
+        finish(fig, ax, "time_vs_resolution.png", "kernel time against resolution (256² … 2048²)", "pixels",
+               "time per image (ms, kernel history)", logx=True, logy=True, one=False)
+    return paths
+
+
+def markdown(df: pd.DataFrame, compiles: pd.DataFrame, plan: Plan, machine: dict, wall_s: float,
+             quick: bool) -> str:
+    target = df[(df["section"] == "lights")]
+    scene = target.iloc[0] if len(target) else df.iloc[0]
+    lines = [
+        "# shadelab bench", "",
+        f"`shadelab bench{' --quick' if quick else ''}` — {wall_s:.0f} s on **{machine['cpu']}** "
+        f"({machine['cpu_count']} logical CPUs), backend `{scene['backend']}`, Dr.Jit {machine['drjit']}, "
+        f"Mitsuba {machine['mitsuba']}, LLVM {machine.get('llvm', '?')}, NumPy {machine['numpy']}, "
+        f"Python {machine['python']}.", "",
+        "**GPU:** no GPU results exist: this run had no GPU. The code is variant-agnostic; "
+        "`shadelab bench --backend cuda_ad_rgb` runs the same kernels on a CUDA device.", "",
+        "## Method", "",
+        f"- Target scene: `uv_sphere({plan.density})` ({int(scene['triangles'])} triangles) seen from "
+        f"{CAMERA['origin']} (fov {CAMERA['fov']:g}°), {int(scene['width'])}×{int(scene['height'])}: "
+        f"{int(scene['covered_px'])} covered pixels, mean span {scene['mean_span_px']:.1f} px, median "
+        f"{scene['median_span_px']:.0f} px, {100 * scene['px_in_spans_ge32']:.0f} % of covered pixels in spans "
+        f"of 32 px or more. Material k_d = {MATERIAL['kd']}, k_s = {MATERIAL['ks']}, n = {MATERIAL['n']:g}; "
+        "lights: the first 1, 2, 4 or 8 of a fixed list (4 = three directional lights and a point light).",
+        f"- Each group of methods is timed interleaved in one process on one G-buffer in memory, "
+        f"{plan.warmup} warm-up rounds then {plan.repeats} timed rounds; `time_ms` is the median of the summed "
+        "Dr.Jit kernel `execution_time` of one call (JIT kernels and memsets), `time_ms_min`/`max` its range, "
+        "`wall_ms` the call's wall time (tracing included), `compile_ms` the first call's JIT compile time. "
+        "The NumPy baseline is timed by the wall clock.",
+        "- `speedup` = phong's `time_ms` / the method's, in the same group. `roofline_ms`: a kernel that only "
+        "reads the bytes the method minimally needs (`bytes_min_mb`) and writes its outputs, timed in the same "
+        "group (`shadelib/roofline.py`); `x_roofline` = time / roofline. For segment and dichotomy, `end_ms` is "
+        "the end-point kernel and `interp_ms` the rest (the per-pixel reconstruction), `x_roofline_interp` the "
+        "latter over its roofline (read the segment code, write RGB).",
+        "- The segment layout (spans cut into segments, the end points' N, p and V, per-pixel segment codes) is "
+        "geometry, built once per G-buffer and k and not timed, like the G-buffer itself.", "",
+    ]
+    tgt = targets(df, plan)
+    if len(tgt):
+        lines += ["## Targets", "", frame_table(tgt, list(tgt.columns))]
+    cols = ["variant", "lights", "time_ms", "time_ms_min", "time_ms_max", "wall_ms", "kernels", "speedup",
+            "roofline_ms", "x_roofline", "end_ms", "interp_ms", "x_roofline_interp", "bytes_min_mb"]
+    sections = [
+        ("lights", "All methods against the number of lights"),
+        ("k", "Segment length 2^k"),
+        ("paper", "The paper's table: diffuse term only, one light"),
+        ("design", "Design: a thread per pixel against a thread per segment; floors"),
+        ("resolution", "Time against resolution"),
+        ("triangles", "Time against triangle count (span length)"),
+    ]
+    for key, title in sections:
+        part = df[df["section"].str.startswith(key)]
+        if not len(part):
+            continue
+        extra = {"resolution": ["width"], "triangles": ["triangles", "mean_span_px"], "k": [], "paper": []}.get(key, [])
+        use = [c for c in extra + cols if c in part and part[c].notna().any()]
+        lines += [f"## {title}", ""]
+        if key == "paper":
+            lines += ["Speed-up against diffuse-only Phong. The paper claims (diffuse term): k = 2: 1.3× exact, "
+                      "1.8× linear; k = 3: 1.48× exact, 2.09× linear.", ""]
+        if key == "design":
+            lines += ["`power_floor`: a per-pixel kernel doing only the specular powers (one per light); "
+                      "`gather_floor`: only the gathers of dichotomy's pixel-per-thread reconstruction (both ends "
+                      "of every end-point scalar). Both read one value and write RGB.", ""]
+        lines += [frame_table(part, use)]
+        if key == "triangles":
+            cross = crossover(df)
+            if len(cross):
+                lines += ["Crossover (mean span length at which the method is as fast as Phong; below it, slower):",
+                          "", frame_table(cross, list(cross.columns))]
+    if len(compiles):
+        lines += ["## Compiles", "",
+                  f"Each method shaded {int(compiles['calls'].iloc[0])} times with a different n, k_d, k_s, light "
+                  "direction and intensity (scalars are opaque: no recompiles); k changes the kernel.", "",
+                  frame_table(compiles, ["variant", "calls", "kernels_per_call", "compiles_first_call",
+                                         "compiles_later_calls", "compile_ms_first_call"])]
+    lines += ["## Plots", ""]
+    for name in ("speedup_vs_lights", "speedup_vs_k", "speedup_vs_triangles", "speedup_vs_span", "time_vs_resolution"):
+        lines += [f"![{name}](plots/{name}.png)"]
+    return "\n".join(lines) + "\n"
+
+
+# --- command ------------------------------------------------------------------------------
+
+
+def add_parser(sub: argparse._SubParsersAction) -> None:
+    """The ``bench`` subcommand."""
+    p = sub.add_parser("bench", help="time every method against phong, NumPy and the memory roofline",
+                       description=__doc__.splitlines()[0])
+    p.add_argument("--quick", action="store_true", help="a reduced plan (512², fewer sweeps, ~1 minute)")
+    p.add_argument("--out", default="results/bench", help="output folder (default results/bench/)")
+    p.add_argument("--sections", help=f"comma-separated subset of {','.join(SECTIONS)}")
+    p.add_argument("--width", type=int, help="target resolution (square); caps the resolution sweep")
+    p.add_argument("--repeats", type=int, help="timed rounds per group")
+    p.add_argument("--warmup", type=int, help="untimed rounds per group")
+    p.add_argument("--no-numpy", action="store_true", help="leave out the NumPy baseline")
+    p.add_argument("--backend", help="llvm_ad_rgb (default) or cuda_ad_rgb")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.set_defaults(func=cmd_bench)
+
+
+def make_plan(args: argparse.Namespace) -> Plan:
+    from .cli import UsageError
+
+    plan = QUICK if args.quick else FULL
+    if args.sections:
+        sections = tuple(s for s in args.sections.split(",") if s)
+        bad = [s for s in sections if s not in SECTIONS]
+        if bad or not sections:
+            raise UsageError(f"--sections {args.sections!r}: allowed: {', '.join(SECTIONS)}")
+        plan = replace(plan, sections=sections)
+    if args.width is not None:
+        if not 16 <= args.width <= 8192:
+            raise UsageError(f"--width must be in [16, 8192], got {args.width}")
+        plan = replace(plan, width=args.width,
+                       resolutions=tuple(r for r in plan.resolutions if r < args.width) + (args.width,))
+    if args.repeats is not None:
+        if args.repeats < 1:
+            raise UsageError(f"--repeats must be >= 1, got {args.repeats}")
+        plan = replace(plan, repeats=args.repeats)
+    if args.warmup is not None:
+        if args.warmup < 0:
+            raise UsageError(f"--warmup must be >= 0, got {args.warmup}")
+        plan = replace(plan, warmup=args.warmup)
+    if args.no_numpy:
+        plan = replace(plan, numpy=False)
+    return plan
+
+
+def cmd_bench(args: argparse.Namespace) -> int:
+    from .cli import EXIT_INTERRUPTED, EXIT_OK, EXIT_USAGE
+
+    plan = make_plan(args)
+    import shadelib as sl
+
+    try:
+        sl.set_backend(args.backend)
+    except (ValueError, sl.BackendError) as exc:
+        import sys
+
+        print(f"error: --backend: {exc}", file=sys.stderr)
+        return EXIT_USAGE
+    try:
+        run_bench(plan, Path(args.out), progress=not args.no_progress, quick=args.quick)
+    except KeyboardInterrupt:
+        import sys
+
+        print("\ninterrupted: nothing written", file=sys.stderr)
+        return EXIT_INTERRUPTED
+    return EXIT_OK
+
+
+def run_bench(plan: Plan, out: Path, *, progress: bool = True, quick: bool = False) -> pd.DataFrame:
+    """Run ``plan`` and write the reports into ``out``; returns the rows."""
+    from . import manifest
+
+    started, t0 = manifest.now(), time.perf_counter()
+    bench = Bench(plan, progress=progress)
+    bench.run()
+    wall_s = time.perf_counter() - t0
+    df = pd.DataFrame(bench.rows)
+    for column in COLUMNS:
+        if column not in df:
+            df[column] = np.nan
+    df = df[list(COLUMNS)]
+    compiles = pd.DataFrame(bench.compile_rows)
+    out.mkdir(parents=True, exist_ok=True)
+    df.to_csv(out / "bench.csv", index=False, float_format="%.6g")
+    if len(compiles):
+        compiles.to_csv(out / "compiles.csv", index=False, float_format="%.6g")
+    machine = manifest.machine()
+    plots = write_plots(df, out / "plots") if len(df) else []
+    (out / "bench.md").write_text(markdown(df, compiles, plan, machine, wall_s, quick) if len(df) else
+                                  "# shadelab bench\n\nNo timing sections were run.\n")
+    (out / "manifest.json").write_text(json.dumps({
+        "command": "bench", "quick": quick, "plan": asdict(plan), "started": started, "ended": manifest.now(),
+        "wall_s": wall_s, "rows": len(df), "compiles": bench.counter.compiles, "kernels": bench.counter.kernels,
+        "machine": machine, "plots": [p.name for p in plots],
+    }, indent=2, default=str) + "\n")
+    if progress:
+        print(f"bench: {len(df)} rows in {wall_s:.0f} s -> {out / 'bench.md'}")
+    return df

@@ -1,0 +1,152 @@
+"""Memory rooflines: kernels that move the bytes a method minimally needs and do nothing else.
+
+A roofline kernel reads every element of its inputs once (it sums them, so nothing is
+optimised away) and writes as many float arrays as the method writes. Timed like a
+method (kernel history), a method's time divided by its roofline's says how far it is
+from being limited by memory traffic alone. Per method, what it minimally reads and writes:
+
+* ``phong`` (and the NumPy baseline): per pixel coverage, N and V (and p where a point
+  light needs it); writes RGB.
+* ``gouraud``: per vertex N and p, writes RGB; per pixel coverage, triangle id and
+  barycentrics, writes RGB.
+* ``flat``: per triangle its three vertex indices, writes RGB; per pixel coverage and
+  triangle id, writes RGB.
+* ``segment``, ``dichotomy``: per end point N and V (and p), writes what the method keeps
+  per end point (RGB for segment; z, N·L and N·H per light and E per point light for
+  dichotomy); per pixel the segment code, writes RGB. The per-pixel kernel is the
+  roofline of the interpolation part.
+
+Each part is one kernel, as in the method. :func:`power_floor` and :func:`gather_floor`
+are diagnostics: the cost of the per-pixel powers and gathers alone.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+
+import drjit as dr
+import mitsuba as mi
+
+from .gbuffer import GBuffer
+from .methods.layout import SegmentLayout, pixel_segments, segment_layout
+from .scene import Light, PointLight
+from .spans import Spans
+
+
+def _flat(x) -> list:
+    """The scalar arrays of ``x`` (a Dr.Jit array or a 3-vector of them)."""
+    return [x] if dr.depth_v(x) == 1 else [x[i] for i in range(len(x))]
+
+
+def nbytes(arrays: Sequence) -> int:
+    """Bytes held by ``arrays`` (Dr.Jit arrays or 3-vectors of them)."""
+    total = 0
+    for x in arrays:
+        for a in _flat(x):
+            total += dr.width(a) * (1 if dr.type_v(a) == dr.VarType.Bool else 4)
+    return total
+
+
+def stream(reads: Sequence, writes: int) -> list[mi.Float]:
+    """One kernel that reads every element of ``reads`` once and writes ``writes`` float arrays."""
+    acc = mi.Float(0.0)
+    for x in reads:
+        for a in _flat(x):
+            acc += dr.select(a, 1.0, 0.0) if dr.type_v(a) == dr.VarType.Bool else mi.Float(a)
+    out = [acc + float(i) for i in range(writes)]
+    dr.eval(out)
+    return out
+
+
+@dataclass(frozen=True)
+class Part:
+    """One roofline kernel: its inputs and the number of float arrays it writes."""
+
+    name: str
+    reads: tuple
+    writes: int
+
+    @property
+    def size(self) -> int:
+        return max(dr.width(a) for x in self.reads for a in _flat(x))
+
+    @property
+    def bytes(self) -> int:
+        return nbytes(self.reads) + 4 * self.writes * self.size
+
+
+@dataclass(frozen=True)
+class Roofline:
+    """The kernels of one method's roofline, run in order by :meth:`run`."""
+
+    method: str
+    parts: tuple[Part, ...]
+
+    @property
+    def bytes(self) -> int:
+        return sum(p.bytes for p in self.parts)
+
+    def run(self) -> list:
+        return [stream(p.reads, p.writes) for p in self.parts]
+
+    def part(self, name: str) -> Part:
+        return next(p for p in self.parts if p.name == name)
+
+
+def end_point_scalars(method: str, lights: Sequence[Light]) -> int:
+    """Floats a combined method keeps per end point."""
+    if method == "segment":
+        return 3
+    return 1 + 2 * len(lights) + 3 * sum(isinstance(light, PointLight) for light in lights)
+
+
+def roofline(method: str, gb: GBuffer, spans: Spans, lights: Sequence[Light], *, k: int = 3,
+             end: str = "extrapolate") -> Roofline:
+    """The roofline of ``method`` (``numpy`` means the NumPy Phong baseline) on ``gb``."""
+    point = any(isinstance(light, PointLight) for light in lights)
+    if method in ("phong", "numpy"):
+        reads = (gb.valid, gb.n_shading, gb.v) + ((gb.p,) if point else ())
+        return Roofline(method, (Part("pixel", reads, 3),))
+    if method == "gouraud":
+        return Roofline(method, (Part("vertex", (gb.vertex_n, gb.vertex_p), 3),
+                                 Part("pixel", (gb.valid, gb.prim_id, gb.bary), 3)))
+    if method == "flat":
+        return Roofline(method, (Part("triangle", (gb.faces,), 3), Part("pixel", (gb.valid, gb.prim_id), 3)))
+    if method in ("segment", "dichotomy"):
+        layout = segment_layout(gb, spans, k, end)
+        ends = (layout.end_n, layout.end_v) + ((layout.end_p,) if point else ())
+        return Roofline(method, (Part("end", ends, end_point_scalars(method, lights)),
+                                 Part("pixel", (layout.pixel_code,), 3)))
+    raise ValueError(f"no roofline for method {method!r}")
+
+
+def power_floor(gb: GBuffer, powers: int) -> Callable[[], mi.Color3f]:
+    """A per-pixel kernel that reads one scalar, raises it to an opaque power ``powers``
+    times and writes RGB: the cost of the specular powers alone."""
+    def run() -> mi.Color3f:
+        s, total = gb.depth, mi.Float(0.0)
+        exponent = dr.opaque(mi.Float, 20.0)
+        for i in range(powers):
+            total += dr.power(dr.maximum(s * (1.0 - 0.01 * i), 0.0), exponent)
+        out = mi.Color3f(total, total + 1.0, total + 2.0)
+        dr.eval(out)
+        return out
+    return run
+
+
+def gather_floor(gb: GBuffer, layout: SegmentLayout, scalars: int) -> Callable[[], mi.Color3f]:
+    """A per-pixel kernel that gathers ``scalars`` end-point floats at both ends of each
+    pixel's segment (as the pixel-per-thread reconstruction does) and writes RGB."""
+    values = [layout.end_n.x + float(i) for i in range(scalars)]
+    dr.eval(values)
+
+    def run() -> mi.Color3f:
+        ps = pixel_segments(gb, layout)
+        total = mi.Float(0.0)
+        for x in values:
+            total += dr.gather(mi.Float, x, ps.left, ps.active) + dr.gather(mi.Float, x, ps.right, ps.active)
+        out = mi.Color3f(dr.select(ps.active, mi.Color3f(total, total + 1.0, total + 2.0), 0.0))
+        dr.eval(out)
+        return out
+    return run
