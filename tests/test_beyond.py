@@ -1,0 +1,105 @@
+"""The methods beyond the paper: tile, vrs (and their discontinuity handling)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from conftest import SIZE, Frame, make_frame
+
+import shadelib as sl
+from shadelib.methods.tile import tile_layout
+
+
+def phong(frame: Frame) -> np.ndarray:
+    return frame.shade("phong")[0]
+
+
+def square(frame: Frame, layout, t: int) -> tuple[slice, slice]:
+    """The closed pixel square of tile ``t``."""
+    s = layout.size
+    tx, ty = t % layout.tiles_x, t // layout.tiles_x
+    return slice(ty * s, ty * s + s + 1), slice(tx * s, tx * s + s + 1)
+
+
+@pytest.fixture(scope="module")
+def two_spheres() -> Frame:
+    """Two overlapping spheres: shape edges inside the covered area."""
+    a = sl.uv_sphere(24)
+    b = sl.TriangleMesh("b", a.positions * 0.6 + [0.7, 0.3, 0.8], a.normals, a.faces)
+    return make_frame((a, b), sl.Camera(width=SIZE, height=SIZE))
+
+
+@pytest.mark.parametrize("method", ["tile", "vrs"])
+def test_k0_is_phong(any_frame: Frame, method: str) -> None:
+    assert np.array_equal(any_frame.shade(method, k=0)[0], phong(any_frame))
+
+
+@pytest.mark.parametrize("frame_name", ["sphere", "two_spheres"])
+def test_smooth_tiles_never_span_an_edge(request, frame_name: str) -> None:
+    frame = request.getfixturevalue(frame_name)
+    layout = tile_layout(frame.gb, frame.spans, 3, 10.0, 0.05)
+    smooth = np.nonzero(np.array(layout.tile_smooth))[0]
+    assert len(smooth) > 20
+    shape = frame.np("shape_id")
+    for t in smooth:
+        ys, xs = square(frame, layout, t)
+        assert frame.valid[ys, xs].all()
+        assert len(np.unique(shape[ys, xs])) == 1
+    if frame_name == "two_spheres":  # the shape edge forces exact pixels
+        edge = np.zeros_like(frame.valid)
+        edge[:, 1:] |= (shape[:, 1:] != shape[:, :-1]) & frame.valid[:, 1:] & frame.valid[:, :-1]
+        smooth_px = np.array(layout.pixel_smooth).reshape(frame.valid.shape)
+        assert edge.any() and not smooth_px[edge].any()
+
+
+def test_tile_interpolates_bilinearly_and_is_exact_elsewhere(sphere: Frame) -> None:
+    k, s = 3, 8
+    image, result = sphere.shade("tile", k=k)
+    exact = phong(sphere)
+    layout = tile_layout(sphere.gb, sphere.spans, k, 10.0, 0.05)
+    smooth_px = np.array(layout.pixel_smooth).reshape(sphere.valid.shape)
+    rough = sphere.valid & ~smooth_px
+    assert rough.any() and np.array_equal(image[rough], exact[rough])
+    ys, xs = np.nonzero(smooth_px)
+    y0, x0 = ys - ys % s, xs - xs % s
+    u, v = ((xs % s) / s)[:, None], ((ys % s) / s)[:, None]
+    want = ((1 - u) * (1 - v) * exact[y0, x0] + u * (1 - v) * exact[y0, x0 + s]
+            + (1 - u) * v * exact[y0 + s, x0] + u * v * exact[y0 + s, x0 + s])
+    assert np.allclose(image[ys, xs], want, rtol=1e-5, atol=1e-6)
+    corners = (ys % s == 0) & (xs % s == 0)
+    assert np.array_equal(image[ys[corners], xs[corners]], exact[ys[corners], xs[corners]])
+    assert result.exact_evals_per_px < 0.3
+
+
+def test_vrs_is_constant_over_each_block(sphere: Frame) -> None:
+    image, _ = sphere.shade("vrs", k=2)
+    layout = tile_layout(sphere.gb, sphere.spans, 2, 10.0, 0.05)
+    tiles = np.array(layout.pixel_tile).reshape(sphere.valid.shape)
+    smooth_px = np.array(layout.pixel_smooth).reshape(sphere.valid.shape)
+    for t in np.unique(tiles[smooth_px]):
+        block = image[smooth_px & (tiles == t)]
+        assert (block == block[0]).all()
+    exact = phong(sphere)
+    rough = sphere.valid & ~smooth_px
+    assert np.array_equal(image[rough], exact[rough])
+
+
+def test_error_grows_with_tile_size(sphere: Frame) -> None:
+    exact = phong(sphere)
+    for method in ("tile", "vrs"):
+        errors = [sl.error_metrics(sphere.shade(method, k=k)[0], exact, sphere.valid)["mean_rel_err"]
+                  for k in (1, 2, 3)]
+        assert errors[0] < errors[1] < errors[2]
+    tile_err = sl.error_metrics(sphere.shade("tile", k=2)[0], exact, sphere.valid)["mean_rel_err"]
+    vrs_err = sl.error_metrics(sphere.shade("vrs", k=2)[0], exact, sphere.valid)["mean_rel_err"]
+    assert tile_err < vrs_err  # interpolation beats copying at the same shading rate
+
+
+@pytest.mark.parametrize("params, match", [
+    ({"k": 2, "max_angle": -1.0}, "max_angle"), ({"k": 2, "max_depth": "x"}, "max_depth"),
+    ({"k": 9}, "k must be"), ({"k": 2, "tau": 0.1}, "no parameter tau"),
+])
+@pytest.mark.parametrize("method", ["tile", "vrs"])
+def test_bad_parameters(sphere: Frame, method: str, params: dict, match: str) -> None:
+    with pytest.raises(ValueError, match=match):
+        sphere.shade(method, **params)
