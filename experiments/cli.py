@@ -176,6 +176,8 @@ def build_parser() -> argparse.ArgumentParser:
 
     from . import bench
     bench.add_parser(sub)
+    from . import paper
+    paper.add_parser(sub)
     return parser
 
 

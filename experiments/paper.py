@@ -90,7 +90,7 @@ class Settings:
     repeats: int
     threshold: float = 1e-3
     tol: float = 1e-6
-    ratio_min_bound: float = 1e-5
+    ratio_min_bound: float = 1e-4
     sample_above: int = 30
     sample_any: int = 15
     seed: int = 0
@@ -111,7 +111,7 @@ QUICK = Settings(
     lights=("dir_front", "point"), ks=(1, 3), exponents=(10.0, 100.0),
     dichotomy_approx=("linear",), dichotomy_exponents=(),
     timing_size=128, timing_mesh=("uv_sphere", 16), timing_ks=(1, 2, 3), timing_lights=(1, 4),
-    timing_scaling_ks=(3,), warmup=1, repeats=2,
+    timing_scaling_ks=(3,), warmup=1, repeats=3,
 )
 
 
@@ -452,7 +452,7 @@ def _record(res: SegmentResults, s: Settings, rng, st, g, lg, img, ref, ctx, com
                 extra["abs_ratio_mid"] = np.where(ok, e.mid_abs / delta, np.nan)
                 extra["abs_ratio_seg"] = np.where(ok, e.max_abs / delta, np.nan)
             res.add_hist(("abs", ctx["projection"], ctx["light_type"]), xi_deg,
-                         np.where(q_d > 0, e.max_abs / np.where(q_d > 0, q_d, 1.0), np.nan) / 100.0 * 100.0)
+                         np.where(q_d > 0, e.max_abs / np.where(q_d > 0, q_d, 1.0), np.nan))
         res.add_hist(("model", comp, n, ctx["projection"], ctx["light_type"]), xi_deg,
                      np.where(clamped, np.nan, em.max_rel))
     res.add_hist((method, comp, n, ctx["projection"], ctx["light_type"]), xi_deg, err)
@@ -760,18 +760,14 @@ def build_claims(seg: SegmentResults, speed: dict[str, Any], s: Settings) -> lis
             f"{100 * sp['share_px_in_spans_ge_32']:.0f} % of pixels in spans >= 32 px), 1 directional light, {hw}; "
             f"Dr.Jit IR op-count ratio {r['op_ratio']:.2f}; {multi_txt}; reproduced if within "
             f"{100 * SPEEDUP_TOLERANCE:.0f} %", "reproduced" if ok else "differs")
-    g = by[("gouraud", None, "")] if ("gouraud", None, "") in by else next(x for x in rows1 if x["method"] == "gouraud")
-    ratio = g["time_ms"] / g["time_ms_phong"]
+    g = next(x for x in rows1 if x["method"] == "gouraud")
+    ratio = g["time_ms_phong"] / g["time_ms"]
     add("phong_vs_gouraud_50x", "Shading an average triangle by Phong takes over 50x longer than by Gouraud "
-        "(cited from [3])", 50.0, ratio, "x (Gouraud time / Phong time... as Phong/Gouraud: see unit note)",
-        "", "reproduced" if ratio >= 50.0 else "differs")
-    claims[-1]["measured_value"] = float(g["time_ms_phong"] / g["time_ms"])
-    claims[-1]["unit"] = "x (Phong time / Gouraud time)"
-    claims[-1]["conditions"] = (
-        f"same G-buffer and timing as the speed-ups, diffuse term, 1 light; Gouraud shades every vertex then blends "
-        f"the colours at each pixel with the ray-cast barycentrics (a G-buffer pass, not a scanline rasteriser); "
-        f"Dr.Jit IR op-count ratio Phong/Gouraud {1.0 / g['op_ratio']:.2f}" if g["op_ratio"] else "")
-    claims[-1]["verdict"] = "reproduced" if claims[-1]["measured_value"] >= 50.0 else "differs"
+        "(cited from [3])", 50.0, ratio, "x (Phong time / Gouraud time)",
+        f"same G-buffer and timing as the speed-ups, diffuse term, 1 light, {hw}; our Gouraud shades every vertex "
+        f"and blends the three vertex colours at each pixel with the ray-cast barycentrics (a G-buffer pass, not "
+        f"a scanline rasteriser); Dr.Jit IR op-count ratio Phong/Gouraud {g['op_ratio']:.2f}",
+        "reproduced" if ratio >= 50.0 else "differs")
     return claims
 
 

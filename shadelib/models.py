@@ -48,9 +48,8 @@ AGGRESSIVENESS = 7.0
 #: Bumped whenever loading, cleaning, normalising or decimating changes what is cached.
 CACHE_FORMAT = 1
 #: A camera that frames any normalised model (bounding sphere of radius 1 about the origin):
-#: seen from distance 3.2 (slightly above, looking down 16 degrees) the sphere spans asin(1/3.2) = 18.2
-#: degrees, inside the 20 degrees
-#: of half the horizontal field of view.
+#: from distance 3.2, a little above (looking down 16 degrees), the sphere spans
+#: asin(1/3.2) = 18.2 degrees, inside half the horizontal field of view (20 degrees).
 MODEL_CAMERA = {"origin": (0.0, 0.9, 3.07), "target": (0.0, 0.0, 0.0), "up": (0.0, 1.0, 0.0), "fov": 40.0}
 
 

@@ -103,3 +103,38 @@ def test_error_grows_with_tile_size(sphere: Frame) -> None:
 def test_bad_parameters(sphere: Frame, method: str, params: dict, match: str) -> None:
     with pytest.raises(ValueError, match=match):
         sphere.shade(method, **params)
+
+
+def test_rowseg_runs_never_cross_an_edge(two_spheres: Frame) -> None:
+    from shadelib.methods.rowseg import smooth_runs
+
+    runs = smooth_runs(two_spheres.gb, two_spheres.spans, 10.0, 0.05)
+    start, length = np.array(runs.start), np.array(runs.length)
+    shape, valid = two_spheres.np("shape_id").ravel(), two_spheres.valid.ravel()
+    width = two_spheres.gb.width
+    covered = np.zeros(valid.size, int)
+    for s0, n in zip(start, length):  # per run (a few hundred): one shape, one row, all covered
+        assert valid[s0:s0 + n].all() and len(np.unique(shape[s0:s0 + n])) == 1
+        assert s0 // width == (s0 + n - 1) // width
+        covered[s0:s0 + n] += 1
+    assert np.array_equal(covered, valid.astype(int))
+    assert len(start) < two_spheres.spans.count  # runs do cross triangle borders
+
+
+def test_rowseg_is_exact_next_to_edges(two_spheres: Frame) -> None:
+    image, result = two_spheres.shade("rowseg", k=3)
+    exact = phong(two_spheres)
+    shape, valid = two_spheres.np("shape_id"), two_spheres.valid
+    left_edge = np.zeros_like(valid)
+    left_edge[:, 1:] = valid[:, 1:] & (~valid[:, :-1] | (shape[:, 1:] != shape[:, :-1]))
+    right_edge = np.zeros_like(valid)
+    right_edge[:, :-1] = valid[:, :-1] & (~valid[:, 1:] | (shape[:, 1:] != shape[:, :-1]))
+    edges = left_edge | right_edge
+    assert edges.sum() > 100
+    assert np.array_equal(image[edges], exact[edges])  # run ends are end points
+    _, span_result = two_spheres.shade("segment", k=3, end="clamp")
+    assert result.exact_evals < span_result.exact_evals
+
+
+def test_rowseg_with_k0_is_phong(any_frame: Frame) -> None:
+    assert np.array_equal(any_frame.shade("rowseg", k=0)[0], phong(any_frame))

@@ -96,7 +96,7 @@ def bisection_weights(v: mi.UInt32, k: int, z: mi.Float,
 
 def dichotomy(gb: GBuffer, spans: Spans, *, lights: tuple[Light, ...], material: Material, component: str,
               k: int = 2, approx: str | Sequence[float] = "linear", end: str = "extrapolate",
-              threads: str = "segment") -> ShadingResult:
+              threads: str = "pixel") -> ShadingResult:
     """Segments of 2^k pixels, exact at the end points, recursive bisection inside.
 
     ``threads`` (``"segment"`` or ``"pixel"``) only changes how the work is scheduled: a
