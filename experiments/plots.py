@@ -21,12 +21,14 @@ METRIC_LABELS = {
 
 
 def variant(row: pd.Series) -> str:
-    """``segment``, ``dichotomy linear``, ``segment clamp``: a method with its non-k parameters."""
+    """``segment``, ``dichotomy linear``, ``adaptive τ=0.01``: a method with its non-k parameters."""
     parts = [row["method"]]
     if isinstance(row.get("approx"), str):
         parts.append(row["approx"])
     if row.get("end") == "clamp":
         parts.append("clamp")
+    if pd.notna(row.get("tau")):
+        parts.append(f"τ={row['tau']:g}")
     return " ".join(parts)
 
 

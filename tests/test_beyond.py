@@ -138,3 +138,56 @@ def test_rowseg_is_exact_next_to_edges(two_spheres: Frame) -> None:
 
 def test_rowseg_with_k0_is_phong(any_frame: Frame) -> None:
     assert np.array_equal(any_frame.shade("rowseg", k=0)[0], phong(any_frame))
+
+
+@pytest.fixture(scope="module")
+def ortho_coarse() -> Frame:
+    """Orthographic camera, coarse sphere: L and V constant along every segment."""
+    return make_frame(sl.uv_sphere(16), sl.Camera(width=SIZE, height=SIZE, projection="orthographic"))
+
+
+@pytest.mark.parametrize("tau", [1e-4, 1e-3, 1e-2])
+def test_adaptive_keeps_the_bound_where_it_applies(ortho_coarse: Frame, tau: float) -> None:
+    """Diffuse, directional light, L and V constant, every pixel of the segment lit: the error of
+    linear interpolation against the normalised-sum normal of the end normals is at most
+    1 − cos(ξ/2) ≤ τ (the paper's bound)."""
+    from shadelib.methods.adaptive import adaptive_layout
+
+    frame, light = ortho_coarse, np.array([1.0, 1.0, 1.0]) / np.sqrt(3.0)
+    image, result = frame.shade("adaptive", component="diffuse", tau=tau, k_max=5)
+    layout = adaptive_layout(frame.gb, frame.spans, tau=tau, n=20.0, component="diffuse", k_max=5)
+    end_px = np.array(layout.end_px)
+    left = np.array(layout.pixel_end)[frame.valid.ravel()]
+    right = np.minimum(left + 1, len(end_px) - 1)
+    pixels = np.nonzero(frame.valid.ravel())[0]
+    t = (pixels - end_px[left]) * np.array(layout.inv_length)[left]
+    n = frame.np("n_shading").reshape(-1, 3)
+    n_l, n_r = n[end_px[left]], n[end_px[right]]
+    n_sum = (1 - t)[:, None] * n_l + t[:, None] * n_r
+    exact = 0.7 * (n_sum / np.linalg.norm(n_sum, axis=1, keepdims=True)) @ light
+    lit_segment = (n_l @ light > 0) & (n_r @ light > 0) & (exact > 1e-3)  # 1e-3: float32 shading
+    got = image.reshape(-1, 3)[pixels, 0]
+    rel = np.abs(got - exact)[lit_segment] / exact[lit_segment]
+    assert lit_segment.sum() > 5000
+    assert rel.max() <= tau * (1 + 1e-3) + 1e-6
+    assert result.exact_evals_per_px < (1.0 if tau >= 1e-3 else 1.0 + 1e-9)
+
+
+def test_adaptive_segments_shrink_as_tau_shrinks(sphere: Frame) -> None:
+    exact_diffuse = sphere.shade("phong", component="diffuse")[0]
+    evals, errors = [], []
+    for tau in (1e-2, 1e-3, 1e-4):
+        image, result = sphere.shade("adaptive", component="diffuse", tau=tau, k_max=4)
+        evals.append(result.exact_evals_per_px)
+        errors.append(sl.error_metrics(image, exact_diffuse, sphere.valid)["p99_rel_err"])
+        hist = result.stats["k_hist"]
+        assert sum(hist.values()) > 0 and max(int(k) for k in hist) <= 4
+    assert evals[0] < evals[1] < evals[2]
+    assert errors[0] > errors[1] > errors[2]
+
+
+def test_adaptive_bad_parameters(sphere: Frame) -> None:
+    for params, match in (({"tau": 0.0}, "tau"), ({"tau": 2}, "tau"), ({"k_max": 9}, "k must be"),
+                          ({"k": 2}, "no parameter k")):
+        with pytest.raises(ValueError, match=match):
+            sphere.shade("adaptive", **params)

@@ -1,0 +1,156 @@
+"""``adaptive``: the paper's segment method with segment sizes chosen for an error bound.
+
+The paper says segment sizes are chosen "by the required accuracy" but gives no
+algorithm. Here the user gives a tolerance τ on the relative error. Each span is cut from
+its left end into segments of ``2^k_max`` pixels (the last one clamped to the span's last
+pixel); a segment whose end normals are ``ξ`` apart is kept when the paper's bound holds,
+
+    diffuse:  1 − cos(ξ/2) ≤ τ,        specular:  1 − cos^n(ξ/2) ≤ τ
+
+(``both``: the larger of the two), and otherwise halved, down to single pixels. Kept
+segments are shaded exactly at their end points and linearly inside. The bound is the
+paper's, derived for the midpoint with the highlight centred, and its guarantee holds only
+where the paper's assumptions do (see the paper reproduction); the sweeps report the
+achieved error against τ.
+
+The choice depends on the normals, n, τ and the component, not on the lights, so it is
+made once per G-buffer and cached (like the segment layouts); its wall time is reported in
+``stats["choice_wall_ms"]``, beside the distribution of the chosen segment lengths.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+
+import drjit as dr
+import mitsuba as mi
+import numpy as np
+
+from ..gbuffer import GBuffer
+from ..scene import Light, Material
+from ..shading import shade
+from ..spans import Spans
+from .layout import check_k
+from .registry import ShadingResult, register_method
+
+
+@dataclass
+class AdaptiveLayout:
+    """Chosen segments as end-point marks.
+
+    Attributes:
+        end_px: Flat pixel index of every end point, in pixel order.
+        pixel_end: Per pixel, the index of the nearest end point at or left of it.
+        inv_length: Per end point, ``1 / (x_next − x)`` towards the next end point of its
+            span (1 for a span's last pixel, which interpolates over nothing).
+        stats: Segment-length histogram (``k_hist``: chosen k → count), mean segment
+            length and ``choice_wall_ms``.
+    """
+
+    end_px: mi.UInt32
+    pixel_end: mi.UInt32
+    inv_length: mi.Float
+    stats: dict
+
+
+def check_tau(tau: object) -> float:
+    if isinstance(tau, bool) or not isinstance(tau, (int, float)) or not 0 < tau < 1:
+        raise ValueError(f"tau must be a relative error in (0, 1), got {tau!r}")
+    return float(tau)
+
+
+def segment_bound(cos_xi: mi.Float, n: float, component: str) -> mi.Float:
+    """The paper's bound on the relative error of a segment whose end normals have ``cos ξ``."""
+    cos2_half = dr.maximum((1.0 + cos_xi) * 0.5, 0.0)  # cos²(ξ/2)
+    diffuse = 1.0 - dr.sqrt(cos2_half)
+    specular = 1.0 - dr.power(cos2_half, dr.opaque(mi.Float, n * 0.5))
+    return {"diffuse": diffuse, "specular": specular, "both": dr.maximum(diffuse, specular)}[component]
+
+
+def adaptive_layout(gb: GBuffer, spans: Spans, *, tau: float, n: float, component: str,
+                    k_max: int) -> AdaptiveLayout:
+    """The chosen segments of ``gb`` (cached on ``spans``)."""
+    key = ("adaptive", tau, n, component, k_max)
+    if key not in spans.layouts:
+        dr.sync_thread()
+        start = time.perf_counter()
+        layout = _choose(gb, spans, tau, n, component, k_max)
+        dr.sync_thread()
+        layout.stats["choice_wall_ms"] = round((time.perf_counter() - start) * 1e3, 3)
+        spans.layouts[key] = layout
+    return spans.layouts[key]
+
+
+def _choose(gb: GBuffer, spans: Spans, tau: float, n: float, component: str, k_max: int) -> AdaptiveLayout:
+    size = 1 << k_max
+    idx = dr.arange(mi.UInt32, gb.pixels)
+    offset = spans.pixel_offset
+    last = dr.gather(mi.UInt32, spans.length, spans.pixel_span, gb.valid) - 1
+    marks = gb.valid & ((offset == 0) | (offset == last))
+    seed = gb.valid & ((offset & (size - 1)) == 0) & (offset < last)
+    left = dr.compress(seed)
+    right = left + dr.minimum(dr.gather(mi.UInt32, last - offset, left), size)
+    lengths: list[np.ndarray] = []
+    level = k_max
+    while dr.width(left):
+        cos_xi = dr.dot(dr.gather(mi.Vector3f, gb.n_shading, left), dr.gather(mi.Vector3f, gb.n_shading, right))
+        keep = (segment_bound(cos_xi, n, component) <= dr.opaque(mi.Float, tau)) | (right - left <= 1)
+        dr.scatter(marks, True, left, keep)
+        dr.scatter(marks, True, right, keep)
+        lengths.append(np.array(dr.gather(mi.UInt32, right - left, dr.compress(keep))))
+        # Halve the others: children (left, mid) and, if mid < right, (mid, right).
+        split = dr.compress(~keep)
+        if dr.width(split) == 0:  # Dr.Jit cannot broadcast a literal to an empty array
+            break
+        l, r = dr.gather(mi.UInt32, left, split), dr.gather(mi.UInt32, right, split)
+        level = max(level - 1, 0)
+        mid = dr.minimum(l + (1 << level), r)
+        two = mid < r
+        first = dr.prefix_sum(1 + mi.UInt32(two))
+        total = int(dr.sum(1 + mi.UInt32(two))[0])
+        left, right = dr.zeros(mi.UInt32, total), dr.zeros(mi.UInt32, total)
+        dr.scatter(left, l, first)
+        dr.scatter(right, mid, first)
+        dr.scatter(left, mid, first + 1, two)
+        dr.scatter(right, r, first + 1, two)
+        dr.eval(left, right, marks)
+
+    end_px = dr.compress(marks)
+    pixel_end = dr.select(gb.valid, dr.cumsum(mi.UInt32(marks)) - 1, 0)
+    e = dr.arange(mi.UInt32, dr.width(end_px))
+    nxt = dr.minimum(e + 1, dr.width(end_px) - 1)
+    x_next = dr.gather(mi.UInt32, end_px, nxt)
+    same_span = (nxt != e) & (dr.gather(mi.UInt32, spans.pixel_span, x_next)
+                              == dr.gather(mi.UInt32, spans.pixel_span, end_px))
+    inv_length = dr.select(same_span, dr.rcp(mi.Float(x_next - end_px)), 1.0)
+    chosen = np.concatenate(lengths) if lengths else np.zeros(0, np.uint32)
+    ks, counts = np.unique(np.ceil(np.log2(np.maximum(chosen, 1))).astype(int), return_counts=True)
+    layout = AdaptiveLayout(end_px=end_px, pixel_end=pixel_end, inv_length=inv_length,
+                            stats={"k_hist": {int(k): int(c) for k, c in zip(ks, counts)},
+                                   "mean_segment_px": float(chosen.mean()) if chosen.size else 0.0})
+    dr.eval(layout.end_px, layout.pixel_end, layout.inv_length)
+    return layout
+
+
+def adaptive(gb: GBuffer, spans: Spans, *, lights: tuple[Light, ...], material: Material, component: str,
+             tau: float = 0.01, k_max: int = 4) -> ShadingResult:
+    """Segments of up to 2^k_max pixels, halved until the paper's error bound is under τ."""
+    layout = adaptive_layout(gb, spans, tau=check_tau(tau), n=material.n, component=component,
+                             k_max=check_k(k_max, gb.width))
+    e = layout.end_px
+    colour = shade(dr.gather(mi.Vector3f, gb.n_shading, e), dr.gather(mi.Point3f, gb.p, e),
+                   dr.gather(mi.Vector3f, gb.v, e), lights, material, component)
+    dr.eval(colour)
+    left = layout.pixel_end
+    right = dr.minimum(left + 1, dr.width(e) - 1)
+    active = gb.valid
+    x_left = dr.gather(mi.UInt32, e, left, active)
+    t = mi.Float(dr.arange(mi.UInt32, gb.pixels) - x_left) * dr.gather(mi.Float, layout.inv_length, left, active)
+    c_left = dr.gather(mi.Color3f, colour, left, active)
+    c_right = dr.gather(mi.Color3f, colour, right, active)
+    image = dr.select(active, dr.fma(c_right, t, c_left * (1.0 - t)), 0.0)
+    return ShadingResult(image, dr.width(e), gb.covered, stats=dict(layout.stats))
+
+
+register_method("adaptive", adaptive, params=("tau", "k_max"))
