@@ -59,25 +59,53 @@ def _finish(fig, ax, path: Path, title: str, xlabel: str, ylabel: str, *, logx: 
     return path
 
 
+MARKERS = "osD^vP*Xhp"
+
+
 def pareto(df: pd.DataFrame, out: Path, metric: str = "mean_rel_err") -> list[Path]:
-    """Error against speed-up over per-pixel Phong, one plot per reference, component and n."""
+    """Error against speed-up over per-pixel Phong: every method on one figure per reference,
+    component and n, one panel per scene; colour = method, marker = mesh density, lines join
+    the values of k of one method and density."""
     paths = []
     if "speedup" not in df or df["speedup"].isna().all():
         return paths
     for title, stem, part in _slices(_prepare(df)):
-        fig, ax = plt.subplots(figsize=(6, 4.5))
-        part = part[part[metric] > 0]
-        for name, rows in part.groupby("variant", sort=True):
-            for density, sub in rows.groupby("density", dropna=False, sort=True):
-                label = f"{name}" + (f" (density {density:g})" if pd.notna(density) else "")
-                ax.plot(sub["speedup"], sub[metric], "o-" if sub["k"].notna().any() else "s", label=label, ms=4)
+        part = part[(part[metric] > 0) & part["speedup"].notna()]
+        scenes = sorted(part["scene"].unique())
+        if not scenes:
+            continue
+        variants = sorted(part["variant"].unique())
+        colours = {v: plt.cm.tab10(i % 10) for i, v in enumerate(variants)}
+        fig, axes = plt.subplots(1, len(scenes), figsize=(5.2 * len(scenes) + 2.2, 4.6), squeeze=False,
+                                 sharey=True)
+        for ax, scene in zip(axes[0], scenes):
+            rows = part[part["scene"] == scene]
+            densities = sorted(rows["density"].dropna().unique())
+            for (name, density), sub in rows.groupby(["variant", "density"], dropna=False, sort=True):
+                marker = MARKERS[densities.index(density) % len(MARKERS)] if pd.notna(density) else "o"
+                sub = sub.sort_values("k")
+                ax.plot(sub["speedup"], sub[metric], "-", marker=marker, color=colours[name], ms=5, lw=1)
                 for _, r in sub.iterrows():
                     if pd.notna(r["k"]):
-                        ax.annotate(f"k={int(r['k'])}", (r["speedup"], r[metric]), fontsize=6,
-                                    xytext=(3, 3), textcoords="offset points")
-        ax.axvline(1.0, color="grey", lw=0.8, ls="--")
-        paths.append(_finish(fig, ax, out / f"pareto_{stem}.png", f"error vs speed-up ({title})",
-                             "speed-up over per-pixel phong (kernel time ratio)", METRIC_LABELS[metric]))
+                        ax.annotate(f"{int(r['k'])}", (r["speedup"], r[metric]), fontsize=6,
+                                    xytext=(3, 2), textcoords="offset points", color=colours[name])
+            ax.axvline(1.0, color="grey", lw=0.8, ls="--")
+            ax.set_xscale("log")
+            ax.set_yscale("log")
+            ax.grid(True, which="both", alpha=0.3)
+            ax.set_title(f"{scene}; markers: density " + ", ".join(
+                f"{MARKERS[i % len(MARKERS)]}={d:g}" for i, d in enumerate(densities)), fontsize=8)
+            ax.set_xlabel("speed-up over per-pixel phong (kernel time ratio, log)")
+        axes[0][0].set_ylabel(METRIC_LABELS[metric])
+        handles = [plt.Line2D([], [], color=colours[v], marker="o", lw=1, label=v) for v in variants]
+        fig.legend(handles=handles, loc="center right", fontsize=7, title="method (numbers: k)",
+                   title_fontsize=7)
+        fig.suptitle(f"error vs speed-up ({title})", fontsize=9)
+        fig.tight_layout(rect=(0, 0, 1 - 2.0 / (5.2 * len(scenes) + 2.2), 1))
+        path = out / f"pareto_{stem}.png"
+        fig.savefig(path, dpi=110)
+        plt.close(fig)
+        paths.append(path)
     return paths
 
 
