@@ -27,7 +27,7 @@ def _colour(value: Any) -> float | tuple[float, float, float]:
 
 
 Colour = Annotated[float | tuple[float, float, float], PlainValidator(_colour)]
-Shape = Literal["uv_sphere", "icosphere", "torus", "mesh"]
+Shape = Literal["uv_sphere", "icosphere", "torus", "mesh", "model"]
 
 
 def _method_name(value: Any) -> str:
@@ -78,8 +78,10 @@ class CameraCfg(_Strict):
 class SceneCfg(_Strict):
     name: str = Field(pattern=r"^[A-Za-z0-9_.-]+$")
     shape: Shape
-    density: int | list[int] | None = Field(None, description="segments (uv_sphere, torus) or level (icosphere)")
+    density: int | list[int] | None = Field(None, description="segments (uv_sphere, torus), level (icosphere) "
+                                            "or target triangles (model; 0 = the full model)")
     file: Path | None = None
+    model: str | None = Field(None, description="a sample model for shape 'model': bunny, cow, airplane, bone")
 
 
 class LightCfg(_Strict):
@@ -209,6 +211,42 @@ def _problems(exc: ValidationError) -> list[tuple[str, str]]:
     return [(key, " or ".join(messages)) for key, messages in merged.items()]
 
 
+def _model_problems(scene: SceneCfg, where: str, base: Path, sweep_density: list[int] | None) -> list[tuple[str, str]]:
+    """A ``shape: model`` scene: one source (sample or file), the optional extra, target counts."""
+    from shadelib import models
+
+    problems: list[tuple[str, str]] = []
+    full = None
+    if (scene.model is None) == (scene.file is None):
+        problems.append((f"{where}.model", "shape 'model' needs either model (a sample: "
+                         f"{', '.join(models.SAMPLE_MODELS)}) or file (an .obj or .ply path), not both"))
+    elif scene.model is not None and scene.model not in models.SAMPLE_MODELS:
+        problems.append((f"{where}.model", f"unknown sample model {scene.model!r}; "
+                         f"allowed: {', '.join(models.SAMPLE_MODELS)}"))
+    elif scene.file is not None and scene.file.suffix.lower() not in (".obj", ".ply"):
+        problems.append((f"{where}.file", "model file must end in .obj or .ply"))
+    elif scene.file is not None and not (base / scene.file).is_file():
+        problems.append((f"{where}.file", f"model file {str(base / scene.file)!r} does not exist"))
+    else:
+        try:
+            full = models.triangle_count(scene.model or base / scene.file)
+        except ImportError as exc:  # models.MissingExtraError: says which extra to install
+            problems.append((f"{where}.model", str(exc)))
+        except (ValueError, OSError) as exc:
+            problems.append((f"{where}.file", str(exc)))
+    if scene.density is None and sweep_density is None:
+        problems.append((f"{where}.density", "shape 'model' needs a density: target triangle counts, "
+                         "0 for the full model (here or in sweep.density)"))
+    densities = sweep_density or ([scene.density] if isinstance(scene.density, int) else scene.density or [])
+    for j, d in enumerate(densities):
+        if d != 0 and not (models.MIN_TRIANGLES <= d <= (full if full is not None else d)):
+            key = f"sweep.density[{j}]" if sweep_density else f"{where}.density"
+            allowed = f"[{models.MIN_TRIANGLES}, {full}]" if full is not None else f">= {models.MIN_TRIANGLES}"
+            problems.append((key, f"density {d} (target triangles) out of range for this model: "
+                             f"allowed 0 (the full model) or {allowed}"))
+    return problems
+
+
 def _semantic_problems(cfg: Config, base: Path) -> list[tuple[str, str]]:
     """Checks that span several keys, as (key path, message)."""
     problems: list[tuple[str, str]] = []
@@ -217,7 +255,11 @@ def _semantic_problems(cfg: Config, base: Path) -> list[tuple[str, str]]:
         where = f"scenes[{i}]"
         if names.count(scene.name) > 1:
             problems.append((f"{where}.name", f"scene name {scene.name!r} is used twice; names must be unique"))
-        if scene.shape == "mesh":
+        if scene.model is not None and scene.shape != "model":
+            problems.append((f"{where}.model", f"model only applies to shape 'model', not {scene.shape!r}"))
+        if scene.shape == "model":
+            problems += _model_problems(scene, where, base, cfg.sweep.density)
+        elif scene.shape == "mesh":
             if scene.file is None:
                 problems.append((f"{where}.file", "shape 'mesh' needs a file (an .obj or .ply path)"))
             elif not (base / scene.file).is_file():

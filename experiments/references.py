@@ -41,8 +41,10 @@ class GroupReferences:
 
     def __init__(self, *, mesh: sl.TriangleMesh, camera: sl.Camera, lights: tuple, gb: sl.GBuffer,
                  phong: Callable[[float, str], Callable], material: Callable[[float], sl.Material],
-                 spp: int, torus_segments: int, cache_dir: Path | None, counter: timing.KernelCounter) -> None:
+                 spp: int, torus_segments: int, cache_dir: Path | None, counter: timing.KernelCounter,
+                 truth_mesh: sl.TriangleMesh | None = None) -> None:
         self.mesh, self.camera, self.lights, self.gb = mesh, camera, lights, gb
+        self.truth_mesh = truth_mesh  # the full model of a decimated one; None: mesh's smooth surface
         self.phong, self.material = phong, material
         self.spp, self.torus_segments, self.cache_dir, self.counter = spp, torus_segments, cache_dir, counter
         self.mask = gb.to_numpy("valid")
@@ -76,9 +78,9 @@ class GroupReferences:
                 out = {k: data[k] for k in data.files}
             return out | {"surface": str(out["surface"])}
         gt = reference.render_ground_truth(self.mesh, self.camera, self.lights, material, component, spp=spp,
-                                           torus_segments=self.torus_segments)
+                                           torus_segments=self.torus_segments, truth_mesh=self.truth_mesh)
         model = reference.phong_on_smooth_surface(self.mesh, self.camera, self.lights, material, component,
-                                                  torus_segments=self.torus_segments)
+                                                  torus_segments=self.torus_segments, truth_mesh=self.truth_mesh)
         out = {"image": gt.image, "valid": gt.valid, "model": model, "surface": np.array(gt.surface)}
         if path is not None:
             path.parent.mkdir(parents=True, exist_ok=True)
@@ -90,9 +92,9 @@ class GroupReferences:
     def _cache_path(self, material: sl.Material, component: str, spp: int) -> Path | None:
         if self.cache_dir is None:
             return None
+        truth = self.truth_mesh or self.mesh  # a decimated model's truth is shared by all its densities
         key = json.dumps({
-            "mesh": self.mesh.surface or hashlib.sha1(self.mesh.positions.tobytes()
-                                                      + self.mesh.faces.tobytes()).hexdigest(),
+            "mesh": truth.surface or hashlib.sha1(truth.positions.tobytes() + truth.faces.tobytes()).hexdigest(),
             "camera": self.camera.__dict__, "lights": [repr(light) for light in self.lights],
             "material": repr(material), "component": component, "spp": spp,
             "torus_segments": self.torus_segments, "mitsuba": sl.describe()["mitsuba"],

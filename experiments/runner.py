@@ -37,7 +37,19 @@ class SweepSummary:
 def make_mesh(scene: SceneCfg, density: int | None, base: Path) -> sl.TriangleMesh:
     if scene.shape == "mesh":
         return sl.load_mesh(base / scene.file)
+    if scene.shape == "model":  # density: target triangles, 0 = the full model
+        from shadelib import models
+        return models.load_model(scene.model or base / scene.file, triangles=density or None)
     return {"uv_sphere": sl.uv_sphere, "icosphere": sl.icosphere, "torus": sl.torus}[scene.shape](density)
+
+
+def make_truth_mesh(scene: SceneCfg, base: Path) -> sl.TriangleMesh | None:
+    """The mesh a ground truth renders when it is not the smooth surface of the scene's mesh:
+    a scanned model's full-resolution model (no analytic surface exists)."""
+    if scene.shape != "model":
+        return None
+    from shadelib import models
+    return models.full_model(scene.model or base / scene.file)
 
 
 def make_lights(cfg: Config) -> tuple[sl.scene.Light, ...]:
@@ -86,6 +98,7 @@ class Sweep:
         self.only = only or {}
         self.counter = timing.KernelCounter()
         self.lights = make_lights(cfg)
+        self.reference_notes: dict[str, dict[str, str]] = {}  # scene -> ref -> what the reference shows
 
     def run(self, *, progress: bool = True) -> SweepSummary:
         out = self.out_dir
@@ -123,6 +136,7 @@ class Sweep:
             "resume": self.resume,
             "runs_done": summary.done if summary else 0,
             "runs_failed": summary.failed if summary else 0,
+            "references": self.reference_notes,
             "kernel_compiles": self.counter.compiles,
             "kernels_launched": self.counter.kernels,
             "started": started,
@@ -136,6 +150,8 @@ class Sweep:
         bar.set_postfix_str(f"{scene_name} d={density} {width}x{height}: G-buffer")
         try:
             mesh = make_mesh(scene_cfg, density, self.config_path.parent)
+            truth_mesh = (make_truth_mesh(scene_cfg, self.config_path.parent)
+                          if any(r != "phong" for r in self.cfg.ref) else None)
             gb = sl.render_gbuffer(sl.Scene((mesh,), make_camera(self.cfg, width, height)))
             spans = sl.find_spans(gb)
         except Exception as exc:  # a broken scene fails its runs, not the sweep
@@ -152,7 +168,7 @@ class Sweep:
             phong=lambda n, component: self._shader(gb, spans, "phong", n, component, {}),
             material=self._material, spp=self.cfg.ground_truth.spp,
             torus_segments=self.cfg.ground_truth.torus_segments, cache_dir=self.out_dir / "cache",
-            counter=self.counter)
+            counter=self.counter, truth_mesh=truth_mesh)
         for run in runs:
             bar.set_postfix_str(run_label(run))
             try:
@@ -214,6 +230,7 @@ class Sweep:
         rows = []
         for name in self.cfg.ref:
             ref = references.get(name, run.n, run.component)
+            self.reference_notes.setdefault(run.scene, {})[name] = ref.description
             row = {**row_base, "ref": name, **self._errors(image, ref)}
             if selected:
                 row["image"] = f"{run_file_stem(run)}_vs_{name}"

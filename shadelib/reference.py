@@ -2,8 +2,10 @@
 
 The surface is the smooth shape a mesh approximates: Mitsuba's analytic ``sphere`` for
 spheres; for a torus, which Mitsuba has no primitive for, a dense tessellation with exact
-analytic normals (:data:`TORUS_SEGMENTS`); a loaded mesh has no smoother surface, so it
-is its own ground truth. The material is :class:`BlinnPhongBSDF`, a Mitsuba BSDF plugin
+analytic normals (:data:`TORUS_SEGMENTS`); a scanned model decimated by
+:mod:`shadelib.models` has no analytic surface either: its truth is the full-resolution model
+(``truth_mesh``), per-pixel Phong on its averaged vertex normals; any other loaded mesh is its
+own ground truth. The material is :class:`BlinnPhongBSDF`, a Mitsuba BSDF plugin
 written here that implements exactly the project's shading model, rendered with Mitsuba's
 ``direct`` integrator. A Mitsuba BSDF returns ``f · cos θ_o``; with a directional light
 of irradiance E (point light: ``I / d²``) the rendered radiance is
@@ -90,8 +92,15 @@ class BlinnPhongBSDF(mi.BSDF):
         return f"BlinnPhongBSDF[component={self.component}]"
 
 
-def smooth_surface(mesh: TriangleMesh, *, torus_segments: int = TORUS_SEGMENTS) -> tuple[dict | TriangleMesh, str]:
-    """The smooth surface ``mesh`` approximates (a Mitsuba shape dict, or a mesh), and a description."""
+def smooth_surface(mesh: TriangleMesh, *, torus_segments: int = TORUS_SEGMENTS,
+                   truth_mesh: TriangleMesh | None = None) -> tuple[dict | TriangleMesh, str]:
+    """The smooth surface ``mesh`` approximates (a Mitsuba shape dict, or a mesh), and a description.
+
+    ``truth_mesh``, when given, is that surface (a decimated model's full-resolution model).
+    """
+    if truth_mesh is not None:
+        return truth_mesh, (f"the full model {truth_mesh.name!r} ({truth_mesh.triangles} triangles) with per-pixel "
+                            "Phong on its averaged vertex normals: no analytic surface exists")
     surface = mesh.surface
     if surface and surface[0] == "sphere":
         return {"type": "sphere", "center": [0.0, 0.0, 0.0], "radius": float(surface[1])}, "analytic sphere"
@@ -135,12 +144,15 @@ class GroundTruth:
 
 def render_ground_truth(mesh: TriangleMesh, camera: Camera, lights: tuple[Light, ...] | list[Light],
                         material: Material, component: str = "both", *, spp: int = 1,
-                        torus_segments: int = TORUS_SEGMENTS, seed: int = 0) -> GroundTruth:
+                        torus_segments: int = TORUS_SEGMENTS, seed: int = 0,
+                        truth_mesh: TriangleMesh | None = None) -> GroundTruth:
     """Render the smooth counterpart of ``mesh`` with Mitsuba.
 
     Args:
         spp: 1 gives one deterministic sample at each pixel centre; more gives a
             pixel-integrated (box-filtered, anti-aliased) image from independent samples.
+        truth_mesh: the surface to render instead of ``mesh``'s smooth counterpart (the
+            full-resolution model of a decimated one, :func:`shadelib.models.full_model`).
 
     Raises:
         ValueError: ``spp < 1``, no lights, or an unknown component.
@@ -150,7 +162,7 @@ def render_ground_truth(mesh: TriangleMesh, camera: Camera, lights: tuple[Light,
         raise ValueError(f"spp must be an integer >= 1, got {spp!r}")
     if not lights:
         raise ValueError("lights must name at least one light")
-    surface, description = smooth_surface(mesh, torus_segments=torus_segments)
+    surface, description = smooth_surface(mesh, torus_segments=torus_segments, truth_mesh=truth_mesh)
     bsdf = {"type": BSDF_NAME, "kd": mi.ScalarColor3f(*material.kd), "ks": mi.ScalarColor3f(*material.ks),
             "n": float(material.n), "component": component}
     sensor = make_sensor(camera, spp=spp, seed=seed)
@@ -186,9 +198,10 @@ def smooth_hits(scene: mi.Scene, camera: Camera) -> tuple[mi.Bool, mi.Point3f, m
 
 def phong_on_smooth_surface(mesh: TriangleMesh, camera: Camera, lights: tuple[Light, ...] | list[Light],
                             material: Material, component: str = "both", *,
-                            torus_segments: int = TORUS_SEGMENTS) -> np.ndarray:
+                            torus_segments: int = TORUS_SEGMENTS,
+                            truth_mesh: TriangleMesh | None = None) -> np.ndarray:
     """shadelib's exact shading on the G-buffer of the smooth surface (ties both worlds together)."""
-    surface, _ = smooth_surface(mesh, torus_segments=torus_segments)
+    surface, _ = smooth_surface(mesh, torus_segments=torus_segments, truth_mesh=truth_mesh)
     valid, p, n, d = smooth_hits(mi.load_dict({"type": "scene", "shape": _shape(surface)}), camera)
     colour = shade(n, p, -d, tuple(lights), material, component)
     colour = dr.select(valid, colour, 0.0)
