@@ -1,12 +1,14 @@
 # Beyond the paper: the paper's methods against error-guaranteed adaptive segments, segments
-# across triangles (rowseg), 2D tiles and variable rate shading, on low and high mesh density.
+# across triangles (rowseg), 2D tiles and variable rate shading, on low and high mesh density,
+# on analytic shapes and on a scanned mesh (the Stanford bunny: needs the `models` extra).
 name: beyond
-description: Paper methods and the methods beyond it on sphere and torus at low and high density, two references.
+description: Paper methods and the methods beyond it on sphere, torus and bunny at low and high density, two references.
 image: {width: 512, height: 512}
 camera: {origin: [0.0, 1.2, 3.6], target: [0.0, 0.0, 0.0], fov: 40}
 scenes:
   - {name: sphere, shape: uv_sphere, density: [24, 256]}
   - {name: torus, shape: torus, density: [24, 192]}
+  - {name: bunny, shape: model, model: bunny, density: [4000, 0]}   # a loaded mesh (models extra)
 lights:
   - {type: directional, direction: [-1.0, -1.0, -1.0], intensity: 0.8}
   - {type: point, position: [2.5, 2.0, 3.0], intensity: 6.0}
