@@ -36,7 +36,7 @@ COLUMNS = (
     "section", "scene", "density", "triangles", "width", "height", "covered_px", "mean_span_px",
     "median_span_px", "px_in_spans_ge32", "method", "variant", "k", "approx", "threads", "component",
     "lights", "n", "time_ms", "time_ms_min", "time_ms_max", "wall_ms", "compile_ms", "compiles", "kernels",
-    "end_ms", "interp_ms", "time_ms_phong", "speedup", "roofline_ms", "x_roofline", "interp_roofline_ms",
+    "end_ms", "interp_ms", "time_ms_phong", "speedup", "speedup_min", "roofline_ms", "x_roofline", "interp_roofline_ms",
     "x_roofline_interp", "bytes_min_mb", "exact_evals_per_px", "repeats", "backend", "device",
 )
 
@@ -55,14 +55,14 @@ class Plan:
     scaling_lights: tuple[int, ...] = (1, 4)
     compile_values: int = 20
     warmup: int = 2
-    repeats: int = 15
+    repeats: int = 21
     numpy: bool = True
     sections: tuple[str, ...] = SECTIONS
 
 
 FULL = Plan()
-QUICK = Plan(width=512, light_counts=(1, 4), k_values=(1, 3), resolutions=(256, 512), densities=(16, 64, 256),
-             compile_values=5, warmup=1, repeats=5)
+QUICK = Plan(light_counts=(1, 4), k_values=(1, 3), resolutions=(256, 1024), densities=(16, 64, 256),
+             compile_values=5, warmup=1, repeats=7)
 
 #: The target scene: a UV sphere of 32 slices (960 triangles) filling most of the frame.
 CAMERA = {"origin": (0.0, 0.0, 3.0), "target": (0.0, 0.0, 0.0), "fov": 35.0}
@@ -97,11 +97,12 @@ class Variant:
     approx: str | None = None
     threads: str | None = None
     component: str = "both"
+    rgb: bool = False  # coloured lights (the bench's own are grey)
 
     @property
     def label(self) -> str:
         parts = [self.method] + ([f"k={self.k}"] if self.k is not None else []) + ([self.approx] if self.approx else [])
-        parts += [f"{self.threads}-threads"] if self.threads else []
+        parts += ([f"{self.threads}-threads"] if self.threads else []) + (["rgb"] if self.rgb else [])
         return " ".join(parts + ([self.component] if self.component != "both" else []))
 
     @property
@@ -179,6 +180,9 @@ class Bench:
         import shadelib as sl
         from shadelib.methods import get_method
 
+        if v.rgb:
+            lights = tuple(replace(light, intensity=tuple(c * light.intensity[0] for c in (1.0, 0.8, 0.6)))
+                           for light in lights)
         if v.method == "numpy":
             from shadelib.numpy_phong import numpy_gbuffer, shade_numpy
 
@@ -232,7 +236,7 @@ class Bench:
             else:
                 roof_of[v] = None
         stats = timing.compare(fns, warmup=self.plan.warmup, repeats=self.plan.repeats, counter=self.counter)
-        phong_ms = stats[PHONG.label].median_ms
+        phong_ms, phong_min = stats[PHONG.label].median_ms, stats[PHONG.label].min_ms
         for v in variants:
             st = stats[v.label]
             numpy_call = v.method == "numpy"
@@ -252,6 +256,7 @@ class Bench:
                 row["exact_evals_per_px"] = 1.0
             row["time_ms_phong"] = phong_ms
             row["speedup"] = phong_ms / row["time_ms"] if row["time_ms"] > 0 else math.nan
+            row["speedup_min"] = phong_min / row["time_ms_min"] if row["time_ms_min"] > 0 else math.nan
             key = roof_of[v]
             if key is not None:
                 rs = stats[key]
@@ -293,8 +298,9 @@ class Bench:
                                             dich(k, "linear", component="diffuse"))]
             out.append(("paper", lambda bar, vs=variants: self._paper_group(self.frame(*target), vs, bar)))
         if "design" in p.sections:
-            variants = [seg(3, threads="pixel"), seg(3, threads="segment"), dich(3, threads="pixel"),
-                        dich(3, threads="segment"), Variant("power_floor"), Variant("gather_floor", k=3)]
+            variants = [seg(3, threads="pixel"), seg(3, threads="segment"), seg(3, rgb=True),
+                        dich(3, threads="pixel"), dich(3, threads="segment"), Variant("power_floor"),
+                        Variant("gather_floor", k=3)]
             for count in p.k_lights:
                 out.append(("design", lambda bar, c=count, vs=variants: self.group("design", self.frame(*target), vs, c, bar)))
         scaling = [seg(3), dich(3)]
@@ -322,6 +328,7 @@ class Bench:
                 row["section"] = "paper-reference"
             row["time_ms_phong"] = phong["time_ms"]
             row["speedup"] = phong["time_ms"] / row["time_ms"]
+            row["speedup_min"] = phong["time_ms_min"] / row["time_ms_min"]
 
     def compiles(self, bar=None) -> None:
         """Shade one small frame with many values of n, k_d, k_s and the lights' directions and
@@ -343,7 +350,7 @@ class Bench:
                 per_call.append(m)
             self.compile_rows.append({
                 "method": v.method, "variant": v.label, "k": v.k, "calls": count,
-                "kernels_per_call": per_call[0].kernels, "compiles_first_call": per_call[0].compiles,
+                "kernels_per_call": per_call[-1].kernels, "compiles_first_call": per_call[0].compiles,
                 "compiles_later_calls": sum(m.compiles for m in per_call[1:]),
                 "compile_ms_first_call": per_call[0].compile_ms, "backend": self.backend,
             })
@@ -369,22 +376,27 @@ def frame_table(df: pd.DataFrame, columns: list[str], floatfmt: str = ".3g") -> 
     return tabulate(df[columns], headers=columns, tablefmt="github", floatfmt=floatfmt, showindex=False) + "\n"
 
 
+def crossing(span: np.ndarray, speed: np.ndarray) -> float:
+    """The longest span (log-linear interpolation) at which ``speed`` crosses 1, walking
+    from long spans to short ones; NaN if it never does."""
+    for i in range(len(span) - 1, 0, -1):
+        if (speed[i] - 1) * (speed[i - 1] - 1) <= 0 and speed[i] != speed[i - 1]:
+            a = (1 - speed[i - 1]) / (speed[i] - speed[i - 1])
+            return float(math.exp(math.log(span[i - 1]) + a * (math.log(span[i]) - math.log(span[i - 1]))))
+    return math.nan
+
+
 def crossover(df: pd.DataFrame) -> pd.DataFrame:
     """Per variant and light count of the ``triangles`` section: the mean span (px) below
-    which the method is slower than Phong (log-linear interpolation of speed-up = 1)."""
+    which the method is slower than Phong, from the median times and from the minimum times."""
     rows = []
     part = df[(df["section"] == "triangles") & (df["method"].isin(["segment", "dichotomy"]))]
     for (variant, lights), sub in part.groupby(["variant", "lights"], sort=True):
         sub = sub.sort_values("mean_span_px")
         span, speed = sub["mean_span_px"].to_numpy(), sub["speedup"].to_numpy()
-        found = math.nan
-        for i in range(len(span) - 1, 0, -1):
-            if (speed[i] - 1) * (speed[i - 1] - 1) <= 0 and speed[i] != speed[i - 1]:
-                a = (1 - speed[i - 1]) / (speed[i] - speed[i - 1])
-                found = float(math.exp(math.log(span[i - 1]) + a * (math.log(span[i]) - math.log(span[i - 1]))))
-                break
         note = ("faster everywhere" if np.all(speed >= 1) else "slower everywhere" if np.all(speed < 1) else "")
-        rows.append({"variant": variant, "lights": lights, "crossover_mean_span_px": found,
+        rows.append({"variant": variant, "lights": lights, "crossover_mean_span_px": crossing(span, speed),
+                     "crossover_of_min_times": crossing(span, sub["speedup_min"].to_numpy()),
                      "speedup_at_longest_spans": speed[-1], "speedup_at_shortest_spans": speed[0],
                      "shortest_mean_span_px": span[0], "longest_mean_span_px": span[-1], "note": note})
     return pd.DataFrame(rows)
@@ -405,20 +417,89 @@ def targets(df: pd.DataFrame, plan: Plan) -> pd.DataFrame:
             if r is not None:
                 rows.append({"target": f"{variant} vs phong, {lights} light(s), diffuse+specular",
                              "goal": f">= {goal}x", "measured": f"{r['speedup']:.2f}x",
+                             "of min times": f"{r['speedup_min']:.2f}x",
                              "met": "yes" if r["speedup"] >= goal else "no"})
         for lights in sorted(main["lights"].unique()):
             r = pick(variant, int(lights))
             if r is not None and pd.notna(r.get("x_roofline_interp")):
                 rows.append({"target": f"{variant} interpolation kernel vs its roofline, {int(lights)} light(s)",
-                             "goal": "<= 2x", "measured": f"{r['x_roofline_interp']:.2f}x",
+                             "goal": "<= 2x", "measured": f"{r['x_roofline_interp']:.2f}x", "of min times": "",
                              "met": "yes" if r["x_roofline_interp"] <= 2 else "no"})
     for lights in sorted(main["lights"].unique()):
         r, numpy_row = pick("phong", int(lights)), pick("numpy", int(lights))
         if r is not None and numpy_row is not None:
             ratio = numpy_row["time_ms"] / r["time_ms"]
             rows.append({"target": f"Dr.Jit phong vs NumPy phong, {int(lights)} light(s)", "goal": ">= 10x",
-                         "measured": f"{ratio:.1f}x", "met": "yes" if ratio >= 10 else "no"})
+                         "measured": f"{ratio:.1f}x", "of min times": f"{numpy_row['time_ms_min'] / r['time_ms_min']:.1f}x",
+                         "met": "yes" if ratio >= 10 else "no"})
     return pd.DataFrame(rows)
+
+
+def gathers_per_pixel(variant: str, lights: int) -> int:
+    """Floats the pixel-per-thread reconstruction gathers per pixel (both ends of each end-point
+    value; segment carries one channel for grey colours, as the bench's are, three for RGB)."""
+    if variant.startswith("segment"):
+        return 6 if "rgb" in variant else 2
+    points = sum(type(light).__name__ == "PointLight" for light in light_set(lights))
+    return 1 + 2 * (2 * lights + points)
+
+
+def findings(df: pd.DataFrame, compiles: pd.DataFrame) -> list[str]:
+    """Bullet points with the run's own numbers: what is met, and what limits the rest."""
+    out = []
+
+    def row(section, variant, lights):
+        sel = df[(df["section"] == section) & (df["variant"] == variant) & (df["lights"] == lights)]
+        return sel.iloc[0] if len(sel) else None
+
+    for lights in sorted(df.loc[df["section"] == "lights", "lights"].unique()):
+        lights = int(lights)
+        ph, sg, dc = (row("lights", v, lights) for v in ("phong", "segment k=3", "dichotomy k=3 linear"))
+        if ph is None or sg is None or dc is None:
+            continue
+        out.append(
+            f"- {lights} light(s): phong {ph['time_ms']:.2f} ms ({ph['x_roofline']:.1f}× its roofline of "
+            f"{ph['bytes_min_mb']:.0f} MB), segment k=3 {sg['time_ms']:.2f} ms = {sg['speedup']:.2f}× faster "
+            f"(end points {sg['end_ms']:.2f} ms, reconstruction {sg['interp_ms']:.2f} ms = "
+            f"{sg['x_roofline_interp']:.1f}× its roofline, {gathers_per_pixel('segment', lights)} gathered floats per "
+            f"pixel), dichotomy k=3 {dc['time_ms']:.2f} ms = {dc['speedup']:.2f}× (reconstruction "
+            f"{dc['interp_ms']:.2f} ms, {gathers_per_pixel('dichotomy', lights)} gathered floats and {lights} "
+            f"power(s) per pixel).")
+    for lights in sorted(df.loc[df["section"] == "design", "lights"].unique()):
+        lights = int(lights)
+        ph, pw, ga = (row("design", v, lights) for v in ("phong", "power_floor", "gather_floor k=3"))
+        if ph is None or pw is None or ga is None:
+            continue
+        out.append(
+            f"- Floors at {lights} light(s): the {lights} specular power(s) per pixel alone take "
+            f"{pw['time_ms']:.2f} ms ({100 * pw['time_ms'] / ph['time_ms']:.0f} % of phong), dichotomy's gathers "
+            f"alone {ga['time_ms']:.2f} ms ({100 * ga['time_ms'] / ph['time_ms']:.0f} %): together they bound "
+            f"dichotomy's speed-up at about {ph['time_ms'] / (pw['time_ms'] + ga['time_ms']):.2f}×.")
+        for method in ("segment", "dichotomy"):
+            a = row("design", f"{method} k=3{' linear' if method == 'dichotomy' else ''} pixel-threads", lights)
+            b = row("design", f"{method} k=3{' linear' if method == 'dichotomy' else ''} segment-threads", lights)
+            if a is not None and b is not None:
+                out.append(f"  - {method}, {lights} light(s): a thread per pixel {a['time_ms']:.2f} ms, a thread per "
+                           f"segment {b['time_ms']:.2f} ms (clearing the image and scattering its pixels).")
+        a, b = row("design", "segment k=3 pixel-threads", lights), row("design", "segment k=3 rgb", lights)
+        if a is not None and b is not None:
+            out.append(f"  - segment, {lights} light(s): grey colours (one channel carried) {a['time_ms']:.2f} ms, "
+                       f"reconstruction {a['interp_ms']:.2f} ms = {a['x_roofline_interp']:.1f}× its roofline; RGB "
+                       f"lights {b['time_ms']:.2f} ms, reconstruction {b['interp_ms']:.2f} ms = "
+                       f"{b['x_roofline_interp']:.1f}×.")
+    cross = crossover(df)
+    for _, c in cross.iterrows():
+        where = (f"mean span {c['crossover_mean_span_px']:.1f} px" if pd.notna(c["crossover_mean_span_px"])
+                 else c["note"])
+        out.append(f"- Crossover, {c['variant']}, {int(c['lights'])} light(s): {where} (speed-up "
+                   f"{c['speedup_at_longest_spans']:.2f}× at {c['longest_mean_span_px']:.0f} px, "
+                   f"{c['speedup_at_shortest_spans']:.2f}× at {c['shortest_mean_span_px']:.1f} px).")
+    if len(compiles):
+        later = int(compiles["compiles_later_calls"].sum())
+        out.append(f"- Compiles: {later} kernels recompiled over {int(compiles['calls'].iloc[0]) - 1} further calls "
+                   f"per method with new n, k_d, k_s and lights (first calls: "
+                   f"{int(compiles['compiles_first_call'].sum())} kernels compiled or loaded from the disk cache).")
+    return out
 
 
 def write_plots(df: pd.DataFrame, out: Path) -> list[Path]:
@@ -485,6 +566,31 @@ def write_plots(df: pd.DataFrame, out: Path) -> list[Path]:
     return paths
 
 
+READING = [
+    "What limits the rest, and what would have to change:",
+    "",
+    "- The reconstruction (a thread per pixel) is bound by gathers, not bytes: each pixel gathers its "
+    "segment's two end values of every carried float. Segment carries one float per end point for grey "
+    "colours (three for RGB), so its reconstruction stays near its roofline (read the 4-byte segment code, "
+    "write RGB); dichotomy carries z, N·L and N·H per light and a point light's falloff, 1 + 2(2L + P) "
+    "gathered floats per pixel, and its reconstruction runs many times its roofline. A thread per segment "
+    "replaces the gathers by scatters of every pixel and a cleared image, which costs more on this CPU.",
+    "- Dichotomy also raises s to the power n per pixel and light, as Phong does; with the gathers this bounds "
+    "its speed-up (the floors above). The paper's speed-ups come from avoiding Phong's per-pixel "
+    "normalisation, which a G-buffer Phong does not pay (its normal is stored normalised). What would change "
+    "it: walking a segment in registers inside the rasteriser (no gathers), or a cheaper power (an integer n "
+    "by repeated squaring, which bakes n into the kernel).",
+    "- With one light Phong itself runs at about its memory roofline, so segment can only win by moving fewer "
+    "bytes: its end points are a compact list (N, p, V at 1/2^k of the pixels) instead of a stride-2^k "
+    "gather from the G-buffer, which at k ≤ 4 touches every cache line Phong reads.",
+    "- Short spans: every span has at least one end point and usually a tail, so exact evaluations per pixel "
+    "rise towards 1 and beyond as spans shrink below 2^k pixels; the crossover table gives the span length "
+    "where the method stops paying off.",
+    "- `dr.freeze` was tried on segment's two kernels: the frozen function launched four kernels instead of two "
+    "and was slower in kernel and wall time, so it is not used.",
+]
+
+
 def markdown(df: pd.DataFrame, compiles: pd.DataFrame, plan: Plan, machine: dict, wall_s: float,
              quick: bool) -> str:
     target = df[(df["section"] == "lights")]
@@ -495,8 +601,10 @@ def markdown(df: pd.DataFrame, compiles: pd.DataFrame, plan: Plan, machine: dict
         f"({machine['cpu_count']} logical CPUs), backend `{scene['backend']}`, Dr.Jit {machine['drjit']}, "
         f"Mitsuba {machine['mitsuba']}, LLVM {machine.get('llvm', '?')}, NumPy {machine['numpy']}, "
         f"Python {machine['python']}.", "",
-        "**GPU:** no GPU results exist: this run had no GPU. The code is variant-agnostic; "
-        "`shadelab bench --backend cuda_ad_rgb` runs the same kernels on a CUDA device.", "",
+        (f"**GPU:** this run used `{scene['backend']}` on {scene['device']}." if str(scene["backend"]).startswith("cuda")
+         else "**GPU:** no GPU results exist: this run was on the CPU and no GPU was available to the project. "
+              "The code is variant-agnostic; `shadelab bench --backend cuda_ad_rgb` runs the same kernels on a "
+              "CUDA device."), "",
         "## Method", "",
         f"- Target scene: `uv_sphere({plan.density})` ({int(scene['triangles'])} triangles) seen from "
         f"{CAMERA['origin']} (fov {CAMERA['fov']:g}°), {int(scene['width'])}×{int(scene['height'])}: "
@@ -509,18 +617,24 @@ def markdown(df: pd.DataFrame, compiles: pd.DataFrame, plan: Plan, machine: dict
         "Dr.Jit kernel `execution_time` of one call (JIT kernels and memsets), `time_ms_min`/`max` its range, "
         "`wall_ms` the call's wall time (tracing included), `compile_ms` the first call's JIT compile time. "
         "The NumPy baseline is timed by the wall clock.",
-        "- `speedup` = phong's `time_ms` / the method's, in the same group. `roofline_ms`: a kernel that only "
+        "- `speedup` = phong's `time_ms` / the method's, in the same group (`speedup_min`: the same ratio of the "
+        "minimum times, less sensitive to other load on the machine). `roofline_ms`: a kernel that only "
         "reads the bytes the method minimally needs (`bytes_min_mb`) and writes its outputs, timed in the same "
         "group (`shadelib/roofline.py`); `x_roofline` = time / roofline. For segment and dichotomy, `end_ms` is "
         "the end-point kernel and `interp_ms` the rest (the per-pixel reconstruction), `x_roofline_interp` the "
         "latter over its roofline (read the segment code, write RGB).",
         "- The segment layout (spans cut into segments, the end points' N, p and V, per-pixel segment codes) is "
-        "geometry, built once per G-buffer and k and not timed, like the G-buffer itself.", "",
+        "geometry, built once per G-buffer and k and not timed, like the G-buffer itself: phong is timed from "
+        "its pixels' stored N, p, V, the combined methods from their end points' (for an extrapolated tail, the "
+        "triangle's normal function evaluated beyond the span when the layout is built).", "",
     ]
     tgt = targets(df, plan)
     if len(tgt):
         lines += ["## Targets", "", frame_table(tgt, list(tgt.columns))]
-    cols = ["variant", "lights", "time_ms", "time_ms_min", "time_ms_max", "wall_ms", "kernels", "speedup",
+    found = findings(df, compiles)
+    if found:
+        lines += ["## Findings", "", *found, "", *READING, ""]
+    cols = ["variant", "lights", "time_ms", "time_ms_min", "time_ms_max", "wall_ms", "kernels", "speedup", "speedup_min",
             "roofline_ms", "x_roofline", "end_ms", "interp_ms", "x_roofline_interp", "bytes_min_mb"]
     sections = [
         ("lights", "All methods against the number of lights"),
@@ -534,7 +648,7 @@ def markdown(df: pd.DataFrame, compiles: pd.DataFrame, plan: Plan, machine: dict
         part = df[df["section"].str.startswith(key)]
         if not len(part):
             continue
-        extra = {"resolution": ["width"], "triangles": ["triangles", "mean_span_px"], "k": [], "paper": []}.get(key, [])
+        extra = {"resolution": ["width"], "triangles": ["triangles", "mean_span_px", "exact_evals_per_px"]}.get(key, [])
         use = [c for c in extra + cols if c in part and part[c].notna().any()]
         lines += [f"## {title}", ""]
         if key == "paper":
@@ -553,7 +667,9 @@ def markdown(df: pd.DataFrame, compiles: pd.DataFrame, plan: Plan, machine: dict
     if len(compiles):
         lines += ["## Compiles", "",
                   f"Each method shaded {int(compiles['calls'].iloc[0])} times with a different n, k_d, k_s, light "
-                  "direction and intensity (scalars are opaque: no recompiles); k changes the kernel.", "",
+                  "direction and intensity (scalars are opaque: no recompiles); k changes the kernel. The first call "
+                  "also builds the segment layout; its kernels count as compiled whether LLVM compiled them or "
+                  "Dr.Jit loaded them from its disk cache (`~/.drjit`; a fresh `HOME` measures cold compiles).", "",
                   frame_table(compiles, ["variant", "calls", "kernels_per_call", "compiles_first_call",
                                          "compiles_later_calls", "compile_ms_first_call"])]
     lines += ["## Plots", ""]
@@ -568,8 +684,9 @@ def markdown(df: pd.DataFrame, compiles: pd.DataFrame, plan: Plan, machine: dict
 def add_parser(sub: argparse._SubParsersAction) -> None:
     """The ``bench`` subcommand."""
     p = sub.add_parser("bench", help="time every method against phong, NumPy and the memory roofline",
-                       description=__doc__.splitlines()[0])
-    p.add_argument("--quick", action="store_true", help="a reduced plan (512², fewer sweeps, ~1 minute)")
+                       description="Kernel timings of every method against per-pixel Phong, a NumPy Phong and "
+                                   "the memory roofline; writes bench.csv, bench.md and plots.")
+    p.add_argument("--quick", action="store_true", help="a reduced plan (fewer lights, k, sizes and meshes; under a minute)")
     p.add_argument("--out", default="results/bench", help="output folder (default results/bench/)")
     p.add_argument("--sections", help=f"comma-separated subset of {','.join(SECTIONS)}")
     p.add_argument("--width", type=int, help="target resolution (square); caps the resolution sweep")

@@ -17,7 +17,8 @@ offset v is reached after at most k halvings; it then takes
 ``0.014 z² − 0.119 z + 0.681``, or a user polynomial (coefficients in ascending powers of
 z). The scalars are those of each end point with its own **L** and **V**, so where L and V
 vary along a segment (point lights, perspective) the bisection mixes them; the
-irradiance E of a point light is interpolated linearly.
+irradiance ``E = I / d²`` of a point light is interpolated linearly (as its scalar
+falloff ``1 / d²``, so one scalar per end point rather than three).
 
 With ``approx="exact"`` the bisected normals are the normalised sums of the end normals
 (slerp at v / 2^k), not Phong's normalised linear blend.
@@ -99,9 +100,10 @@ def dichotomy(gb: GBuffer, spans: Spans, *, lights: tuple[Light, ...], material:
               threads: str = "pixel") -> ShadingResult:
     """Segments of 2^k pixels, exact at the end points, recursive bisection inside.
 
-    ``threads`` (``"segment"`` or ``"pixel"``) only changes how the work is scheduled: a
-    thread per segment loads its end points' scalars (z, then N·L and N·H per light, E per
-    point light) once, instead of every pixel gathering all of them.
+    Two kernels: the end points' scalars (z, then N·L and N·H per light, and the falloff
+    of each point light) as one compact list, then the pixels. ``threads`` (``"pixel"`` or
+    ``"segment"``) only changes how the pixels are scheduled: a thread per segment loads
+    its end points' scalars once, instead of every pixel gathering all of them.
     """
     k = check_k(k, gb.width)
     approx = check_approx(approx)
@@ -116,10 +118,11 @@ def dichotomy(gb: GBuffer, spans: Spans, *, lights: tuple[Light, ...], material:
     def evaluate(n, p, v):
         # z = 2 N_a·N_b of the segment whose left end is e (its right end is e + 1).
         right_n = dr.gather(mi.Vector3f, n, dr.minimum(dr.arange(mi.UInt32, layout.end_points) + 1,
-                                                             last_end(layout)))
+                                                        last_end(layout)))
         t = light_terms(n, p, v, lights)
-        return (2.0 * dr.dot(n, right_n), *t.n_dot_l, *t.n_dot_h,
-                *(e for e, var in zip(t.irradiance, varies) if var))
+        falloff = [dr.rcp(dr.squared_norm(dr.opaque(mi.Point3f, light.position) - p))  # as irradiance() has it
+                   for light, var in zip(lights, varies) if var]
+        return (2.0 * dr.dot(n, right_n), *t.n_dot_l, *t.n_dot_h, *falloff)
 
     values = end_point_values(gb, layout, evaluate)
 
@@ -127,7 +130,8 @@ def dichotomy(gb: GBuffer, spans: Spans, *, lights: tuple[Light, ...], material:
         alpha, beta = bisection_weights(v, k, left[0], approx)
         bisected = [dr.fma(alpha, a, beta * b) for a, b in zip(left[1:1 + 2 * count], right[1:1 + 2 * count])]
         linear = iter([dr.fma(b - a, t, a) for a, b in zip(left[1 + 2 * count:], right[1 + 2 * count:])])
-        e = [next(linear) if var else irradiance(mi.Point3f(0.0), light) for light, var in zip(lights, varies)]
+        e = [dr.opaque(mi.Color3f, light.intensity) * next(linear) if var else irradiance(mi.Point3f(0.0), light)
+             for light, var in zip(lights, varies)]
         return apply_material(LightTerms(e, bisected[:count], bisected[count:]), material, component)
 
     image = reconstruct(gb, layout, values, pixel, threads)

@@ -23,8 +23,9 @@ are blended there). The layout itself is geometry, like the spans: it depends on
 G-buffer and k only, so it is computed once and cached, and methods time only the shading
 that uses it. It includes the end points' own ``N``, ``p`` and ``V`` as compact arrays
 (what a scanline rasteriser holds at a segment end, ``N_l + ΔN``), so the shading never
-reads the per-pixel G-buffer: at k ≤ 4 the end points lie less than a cache line apart
-and gathering them there moves as many bytes as per-pixel Phong does.
+reads the per-pixel G-buffer: for k ≤ 4 (2^k floats fit in a 64-byte cache line) every
+cache line of the G-buffer's N, p and V holds an end point, and gathering the end points
+there moves as many bytes as per-pixel Phong reads.
 
 A method is then two kernels (:func:`end_point_values`, :func:`reconstruct`): the end
 points are shaded as one compact list, and every pixel is rebuilt from the two end points

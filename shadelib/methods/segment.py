@@ -9,12 +9,16 @@ segment of length 2^k takes
 puts the mean of the two ends at each segment's midpoint. Two kernels: the end points
 are shaded as a compact list, then every pixel blends its two end colours (reading only
 its segment code from memory; by default one thread per pixel, see
-:func:`~shadelib.methods.layout.reconstruct`).
+:func:`~shadelib.methods.layout.reconstruct`). When the material and every light are grey,
+the three channels are equal and one is carried (as the paper shades a scalar intensity):
+the reconstruction gathers two floats per pixel instead of six. A sweep that turns a
+colour from grey to RGB therefore compiles the RGB kernels once more.
 """
 
 from __future__ import annotations
 
 import drjit as dr
+import mitsuba as mi
 
 from ..gbuffer import GBuffer
 from ..scene import Light, Material
@@ -24,6 +28,12 @@ from .layout import check_end, check_k, end_point_values, reconstruct, segment_l
 from .registry import ShadingResult, register_method
 
 
+def is_grey(lights: tuple[Light, ...], material: Material) -> bool:
+    """Whether the material's and all lights' colours are grey (equal RGB channels)."""
+    return all(c[0] == c[1] == c[2] for c in (material.ka, material.kd, material.ks,
+                                             *(light.intensity for light in lights)))
+
+
 def segment(gb: GBuffer, spans: Spans, *, lights: tuple[Light, ...], material: Material, component: str,
             k: int = 2, end: str = "extrapolate", threads: str = "pixel") -> ShadingResult:
     """Segments of 2^k pixels, exact at the end points, linear intensity inside.
@@ -31,13 +41,19 @@ def segment(gb: GBuffer, spans: Spans, *, lights: tuple[Light, ...], material: M
     ``threads`` (``"pixel"`` or ``"segment"``) only changes how the work is scheduled.
     """
     layout = segment_layout(gb, spans, check_k(k, gb.width), check_end(end))
-    colour = end_point_values(gb, layout, lambda n, p, v: (shade(n, p, v, lights, material, component),))
+    grey = is_grey(lights, material)
+
+    def evaluate(n, p, v):
+        colour = shade(n, p, v, lights, material, component)
+        return (colour.x,) if grey else (colour,)
 
     def pixel(v, t, left, right):
         (i_l,), (i_r,) = left, right
-        return dr.fma(i_r, t, i_l * (1.0 - t))  # exactly the end colours at t = 0 and t = 1
+        i_v = dr.fma(i_r, t, i_l * (1.0 - t))  # exactly the end colours at t = 0 and t = 1
+        return mi.Color3f(i_v) if grey else i_v
 
-    return ShadingResult(reconstruct(gb, layout, colour, pixel, threads), layout.exact_evals, gb.covered)
+    values = end_point_values(gb, layout, evaluate)
+    return ShadingResult(reconstruct(gb, layout, values, pixel, threads), layout.exact_evals, gb.covered)
 
 
 register_method("segment", segment, params=("k", "end"))

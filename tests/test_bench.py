@@ -1,0 +1,136 @@
+"""The benchmark command and what it relies on: the NumPy baseline, the roofline kernels, the
+two reconstruction schedules and the absence of recompiles. No timing is asserted."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pytest
+
+import shadelib as sl
+from experiments.cli import main
+from shadelib import roofline, timing
+from shadelib.methods import get_method
+from shadelib.methods.layout import segment_layout
+from shadelib.numpy_phong import numpy_gbuffer, shade_numpy, to_image
+
+from conftest import Frame, make_frame
+
+REQUIRED = ["method", "k", "approx", "lights", "width", "height", "triangles", "mean_span_px", "time_ms",
+            "time_ms_min", "time_ms_max", "time_ms_phong", "speedup", "roofline_ms", "x_roofline", "compile_ms",
+            "backend", "device"]
+LIGHTS = (sl.DirectionalLight((-1.0, -1.0, -1.0), intensity=(1.0, 0.8, 0.6)),
+          sl.DirectionalLight((1.0, 0.2, -0.5), intensity=0.5),
+          sl.PointLight((2.0, 2.0, 3.0), intensity=(10.0, 12.0, 6.0)))
+MATERIAL = sl.Material(kd=(0.7, 0.5, 0.3), ks=(0.2, 0.3, 0.4), n=30.0, ka=0.02)
+
+
+@pytest.fixture(scope="module")
+def small() -> Frame:
+    """A 64x64 sphere, the size the bench's tiny mode uses."""
+    return make_frame(sl.uv_sphere(32), sl.Camera(width=64, height=64))
+
+
+def test_bench_command_writes_its_reports(tmp_path: Path) -> None:
+    out = tmp_path / "bench"
+    code = main(["bench", "--quick", "--width", "64", "--repeats", "1", "--warmup", "0", "--out", str(out),
+                 "--no-progress"])
+    assert code == 0
+    df = pd.read_csv(out / "bench.csv")
+    assert set(REQUIRED) <= set(df.columns)
+    assert {"flat", "gouraud", "phong", "numpy", "segment", "dichotomy"} <= set(df["method"])
+    assert {"lights", "k", "paper", "design", "resolution", "triangles"} <= set(df["section"])
+    assert df["backend"].eq("llvm_ad_rgb").all() and df["device"].notna().all()
+    timed = df[df["method"].isin(["phong", "segment", "dichotomy"])]
+    assert (timed["time_ms"] > 0).all() and timed["roofline_ms"].notna().all()
+    own_phong = (df["method"] == "phong") & ~df["section"].str.startswith("paper")
+    assert (df.loc[own_phong, "speedup"] == 1.0).all()
+    assert df[df["section"] == "triangles"]["triangles"].nunique() == 3
+    compiles = pd.read_csv(out / "compiles.csv")
+    assert (compiles["compiles_later_calls"] == 0).all()
+    text = (out / "bench.md").read_text()
+    assert "## Targets" in text and "no GPU results" in text
+    assert (out / "plots" / "speedup_vs_lights.png").is_file()
+    assert json.loads((out / "manifest.json").read_text())["machine"]["cpu"]
+
+
+@pytest.mark.parametrize("args", [["--sections", "lights,bogus"], ["--repeats", "0"], ["--width", "4"],
+                                  ["--warmup", "-1"]])
+def test_bench_rejects_bad_arguments(tmp_path: Path, args: list[str]) -> None:
+    assert main(["bench", "--out", str(tmp_path / "x"), *args]) == 2
+    assert not (tmp_path / "x").exists()
+
+
+@pytest.mark.parametrize("component", ["both", "diffuse", "specular"])
+def test_numpy_phong_equals_drjit_phong(small: Frame, component: str) -> None:
+    g = numpy_gbuffer(small.gb)
+    image = to_image(g, shade_numpy(g, LIGHTS, MATERIAL, component))
+    phong, _ = small.shade("phong", lights=LIGHTS, material=MATERIAL, component=component)
+    assert image.dtype == np.float32
+    assert np.allclose(image, phong, rtol=1e-5, atol=1e-5)
+    assert np.all(image[~small.valid] == 0)
+
+
+@pytest.mark.parametrize("method", ["phong", "numpy", "gouraud", "flat", "segment", "dichotomy"])
+def test_roofline_kernels_run(small: Frame, method: str) -> None:
+    roof = roofline.roofline(method, small.gb, small.spans, LIGHTS, k=3)
+    _, m = timing.measure(roof.run)
+    assert m.kernels == len(roof.parts)
+    pixels = small.gb.pixels
+    assert roof.part("pixel").size == pixels
+    # At least the output image is written; Phong also reads coverage, N, V and p.
+    assert roof.bytes >= 12 * pixels
+    if method == "phong":
+        assert roof.bytes == pixels * (1 + 3 * 12 + 12)
+
+
+def test_floor_kernels_run(small: Frame) -> None:
+    layout = segment_layout(small.gb, small.spans, 3, "extrapolate")
+    for fn in (roofline.power_floor(small.gb, 3), roofline.gather_floor(small.gb, layout, 5)):
+        _, m = timing.measure(fn)
+        assert m.kernels == 1
+
+
+@pytest.mark.parametrize("method, params", [("segment", {"k": 3}), ("segment", {"k": 2, "end": "clamp"}),
+                                            ("dichotomy", {"k": 3}), ("dichotomy", {"k": 2, "approx": "exact"})])
+def test_thread_per_segment_gives_the_same_image(small: Frame, method: str, params: dict) -> None:
+    fn = get_method(method).fn
+    images = [np.array(fn(small.gb, small.spans, lights=LIGHTS, material=MATERIAL, component="both",
+                          threads=threads, **params).image) for threads in ("pixel", "segment")]
+    assert np.array_equal(*images)
+    with pytest.raises(ValueError, match="threads 'warp' is unknown"):
+        fn(small.gb, small.spans, lights=LIGHTS, material=MATERIAL, component="both", threads="warp", **params)
+
+
+@pytest.mark.parametrize("method, params", [("flat", {}), ("gouraud", {}), ("phong", {}), ("segment", {"k": 3}),
+                                            ("dichotomy", {"k": 3}), ("dichotomy", {"k": 2, "approx": "quadratic"})])
+def test_a_sweep_over_scalars_compiles_once(small: Frame, method: str, params: dict) -> None:
+    """Twenty values of n (and of k_d, k_s, light directions and intensities): the first call
+    may compile; the other nineteen reuse its kernels."""
+    counter = timing.KernelCounter()
+    for i, n in enumerate(np.linspace(1.0, 200.0, 20)):
+        material = sl.Material(kd=0.2 + 0.03 * i, ks=0.5 - 0.02 * i, n=float(n))
+        lights = (sl.DirectionalLight((-1.0, -1.0 + 0.1 * i, -1.0), intensity=1.0 + i),
+                  sl.PointLight((2.0, 2.0 - 0.1 * i, 3.0), intensity=10.0 + i))
+        _, m = timing.measure(lambda: sl.shade_image(small.gb, small.spans, method, lights=lights,
+                                                     material=material, **params), counter=counter)
+        if i == 0:
+            first = counter.compiles
+            assert m.kernels >= 1
+    assert counter.compiles == first
+
+
+def test_grey_colours_carry_one_channel(small: Frame, monkeypatch) -> None:
+    """Grey material and lights: segment carries one channel, with the same image as three."""
+    from shadelib.methods import segment
+
+    grey = (sl.DirectionalLight((-1.0, -1.0, -1.0), intensity=0.8), sl.PointLight((2.0, 2.0, 3.0), intensity=9.0))
+    material = sl.Material(kd=0.6, ks=0.4, n=25.0, ka=0.05)
+    assert segment.is_grey(grey, material) and not segment.is_grey(LIGHTS, MATERIAL)
+    one, _ = small.shade("segment", lights=grey, material=material, k=3)
+    monkeypatch.setattr(segment, "is_grey", lambda lights, material: False)
+    three, _ = small.shade("segment", lights=grey, material=material, k=3)
+    assert np.array_equal(one, three)
