@@ -72,6 +72,23 @@ def unit(a: np.ndarray) -> np.ndarray:
     return a / np.linalg.norm(a, axis=-1, keepdims=True)
 
 
+def with_changes(base: dict, **changes) -> dict:
+    """A deep copy of ``base`` with dotted keys replaced (``**{"sweep.k": [1]}``); None deletes."""
+    import copy
+
+    data = copy.deepcopy(base)
+    for dotted, value in changes.items():
+        *parents, last = dotted.split(".")
+        node = data
+        for p in parents:
+            node = node.setdefault(p, {})
+        if value is None:
+            node.pop(last, None)
+        else:
+            node[last] = value
+    return data
+
+
 def make_frame(mesh: sl.TriangleMesh | tuple[sl.TriangleMesh, ...], camera: sl.Camera) -> Frame:
     gb = sl.render_gbuffer(sl.Scene(mesh, camera))
     return Frame(mesh, gb, sl.find_spans(gb))

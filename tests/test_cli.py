@@ -3,7 +3,6 @@
 
 from __future__ import annotations
 
-import copy
 import csv
 import io
 from pathlib import Path
@@ -12,6 +11,7 @@ from typing import Any
 import drjit as dr
 import pytest
 import yaml
+from conftest import with_changes
 
 import shadelib
 from experiments import cli
@@ -30,17 +30,7 @@ TINY: dict[str, Any] = {
 
 def variant(**changes: Any) -> dict[str, Any]:
     """TINY with dotted keys replaced (``variant(**{"sweep.k": [1]})``); a value of None deletes."""
-    data = copy.deepcopy(TINY)
-    for dotted, value in changes.items():
-        *parents, last = dotted.split(".")
-        node = data
-        for p in parents:
-            node = node.setdefault(p, {})
-        if value is None:
-            node.pop(last, None)
-        else:
-            node[last] = value
-    return data
+    return with_changes(TINY, **changes)
 
 
 def write(folder: Path, data: Any, name: str = "cfg.yaml") -> Path:

@@ -2,12 +2,12 @@
 
 from __future__ import annotations
 
-import copy
 from pathlib import Path
 from typing import Any
 
 import pytest
 import yaml
+from conftest import with_changes
 
 from experiments.config import Config, ConfigError, SweepCfg, key_path, load_config
 
@@ -32,18 +32,8 @@ def write(tmp_path: Path, data: Any, name: str = "cfg.yaml") -> Path:
 
 
 def variant(**changes: Any) -> dict[str, Any]:
-    """BASE with dotted keys replaced: ``variant(**{"sweep.k": [1]})``; a value of None deletes."""
-    data = copy.deepcopy(BASE)
-    for dotted, value in changes.items():
-        *parents, last = dotted.split(".")
-        node = data
-        for p in parents:
-            node = node.setdefault(p, {})
-        if value is None:
-            node.pop(last, None)
-        else:
-            node[last] = value
-    return data
+    """BASE with dotted keys replaced (``variant(**{"sweep.k": [1]})``); a value of None deletes."""
+    return with_changes(BASE, **changes)
 
 
 def problems(tmp_path: Path, data: Any) -> list[str]:
