@@ -50,19 +50,24 @@ CLAIM_COLUMNS = ("claim_id", "statement", "paper_value", "measured_value", "unit
 APPROX_COLUMNS = ("poly", "source", "xi_max_deg", "z_min", "coefficients", "max_abs_err", "max_rel_err",
                   "meets_claimed_abs", "meets_claimed_rel")
 #: ξ ranges of the approximation table (degrees): z runs over [2 cos ξ_max, 2].
-XI_RANGES_DEG = (5.0, 10.0, 20.0, 30.0)
+XI_RANGES_DEG = (5.0, 10.0, 20.0, 30.0, 45.0)
+#: ξ range over which the approximation claims are evaluated (the paper states none).
+CLAIM_XI_DEG = 30.0
 #: Relative tolerance of a measured speed-up against the paper's to count as reproduced.
 SPEEDUP_TOLERANCE = 0.15
 
 # Histogram grids of the measured figures: log10 of ξ in degrees, of errors in %, of err/bound.
-XI_EDGES = np.linspace(-2.0, 2.0, 121)
-ERR_EDGES = np.linspace(-7.0, 3.0, 151)
-RATIO_EDGES = np.linspace(-4.0, 5.0, 901)
+XI_EDGES = np.linspace(-1.0, 2.0, 91)
+ERR_EDGES = np.linspace(-5.0, 3.5, 128)
+RATIO_EDGES = np.linspace(-4.0, 5.0, 451)
+#: Bands of the smallest N·L on a segment (its distance to the terminator), upper edges.
+NL_BANDS = (0.05, 0.2, 0.5)
+NL_BAND_LABELS = ("N·L < 0.05", "0.05 ≤ N·L < 0.2", "0.2 ≤ N·L < 0.5", "N·L ≥ 0.5")
 CAUSE_COLOURS = {"terminator": "tab:red", "off_centre": "tab:orange", "varying_lv": "tab:purple",
                  "normal_blend": "tab:blue"}
 CAUSE_LABELS = {"terminator": "terminator (clamped term)", "off_centre": "highlight off-centre",
                 "varying_lv": "L or V varies (point light / perspective)",
-                "normal_blend": "Phong's blend ≠ normalised sum"}
+                "normal_blend": "Phong's normal ≠ normalised sum"}
 
 
 # --- settings ---------------------------------------------------------------------------
@@ -89,10 +94,10 @@ class Settings:
     warmup: int
     repeats: int
     threshold: float = 1e-3
-    tol: float = 1e-6
+    float_eps: float = 1e-6
     ratio_min_bound: float = 1e-4
-    sample_above: int = 30
-    sample_any: int = 15
+    sample_above: int = 6
+    sample_any: int = 3
     seed: int = 0
 
 
@@ -103,7 +108,7 @@ FULL = Settings(
     lights=("dir_front", "dir_side", "point"), ks=(1, 2, 3, 4), exponents=(1.0, 10.0, 50.0, 100.0, 200.0),
     dichotomy_approx=("exact", "linear"), dichotomy_exponents=(50.0,),
     timing_size=1024, timing_mesh=("uv_sphere", 16), timing_ks=(1, 2, 3, 4, 5), timing_lights=(1, 4, 16),
-    timing_scaling_ks=(2, 3), warmup=2, repeats=15,
+    timing_scaling_ks=(2, 3), warmup=3, repeats=31,
 )
 QUICK = Settings(
     label="quick",
@@ -180,7 +185,7 @@ def approximation_rows(xi_ranges: Iterable[float] = XI_RANGES_DEG) -> list[dict[
                 e_abs, e_rel = an.approximation_errors(coeffs, z_min, z_max)
                 rows.append({
                     "poly": poly, "source": source, "xi_max_deg": xi_deg, "z_min": z_min,
-                    "coefficients": " ".join(f"{c:.6g}" for c in coeffs),
+                    "coefficients": " ".join(f"{c:.12g}" for c in coeffs),
                     "max_abs_err": e_abs, "max_rel_err": e_rel,
                     "meets_claimed_abs": e_abs <= claimed_abs, "meets_claimed_rel": e_rel <= claimed_rel,
                 })
@@ -205,7 +210,7 @@ def widest_rows() -> list[dict[str, Any]]:
                         "z_min": 2.0 * math.cos(xi)})
         # the best polynomial of that degree: widest range its minimax fit meets both bounds
         lo, hi = 0.0, 90.0
-        for _ in range(40):
+        for _ in range(20):  # 90 deg / 2^20: ~1e-4 deg
             mid = 0.5 * (lo + hi)
             z_min = 2.0 * math.cos(math.radians(mid))
             c = an.refit_minimax(degree, z_min)
@@ -216,27 +221,31 @@ def widest_rows() -> list[dict[str, Any]]:
     return out
 
 
-def nearest_fit_range(poly: str = "quadratic") -> dict[str, Any]:
-    """The z range whose least-squares fit is closest to the printed coefficients (a guess at
-    what reference [6] fitted), and the errors of that fit unrounded."""
+def design_range_hypothesis(xi_deg: float = 45.0) -> list[dict[str, Any]]:
+    """What reference [6] probably fitted: the best (minimax) polynomials over ξ ≤ ``xi_deg``.
+
+    For each degree: the unrounded minimax coefficients over z in [2 cos ξ, 2], their errors,
+    the same coefficients rounded to as many decimals as the paper prints (2 for the linear, 3
+    for the quadratic), whether that rounding gives the printed polynomial, and the errors of
+    the printed polynomial over the same range.
+    """
     from shadelib import analysis as an
 
-    printed = np.asarray(an.PAPER_APPROXIMATIONS[poly])
-    degree = len(printed) - 1
-    best = None
-    for xi_deg in np.arange(5.0, 90.01, 0.5):
-        z_min = 2.0 * math.cos(math.radians(xi_deg))
-        c = np.asarray(an.refit_lsq(degree, z_min))
-        dist = float(np.max(np.abs(c - printed)))
-        if best is None or dist < best[0]:
-            best = (dist, xi_deg, z_min, c)
-    dist, xi_deg, z_min, c = best
-    e_abs, e_rel = an.approximation_errors(tuple(c), z_min)
-    rounded = tuple(round(float(v), 3) for v in c)
-    r_abs, r_rel = an.approximation_errors(rounded, z_min)
-    return {"poly": poly, "xi_max_deg": float(xi_deg), "z_min": z_min, "coefficients": [float(v) for v in c],
-            "max_coeff_diff": dist, "max_abs_err": e_abs, "max_rel_err": e_rel,
-            "rounded_coefficients": list(rounded), "rounded_max_abs_err": r_abs, "rounded_max_rel_err": r_rel}
+    z_min = 2.0 * math.cos(math.radians(xi_deg))
+    out = []
+    for poly, degree, decimals in (("linear", 1, 2), ("quadratic", 2, 3)):
+        c = an.refit_minimax(degree, z_min)
+        e_abs, e_rel = an.approximation_errors(c, z_min)
+        rounded = tuple(round(v, decimals) for v in c)
+        printed = an.PAPER_APPROXIMATIONS[poly]
+        p_abs, p_rel = an.approximation_errors(printed, z_min)
+        claimed_abs, claimed_rel = an.PAPER_CLAIMED_ERRORS[poly]
+        out.append({"poly": poly, "xi_max_deg": xi_deg, "z_min": z_min, "minimax_coefficients": list(c),
+                    "minimax_max_abs_err": e_abs, "minimax_max_rel_err": e_rel, "claimed_abs": claimed_abs,
+                    "claimed_rel": claimed_rel, "decimals": decimals, "rounded": list(rounded),
+                    "rounded_is_printed": all(abs(a - b) < 1e-12 for a, b in zip(rounded, printed)),
+                    "printed_max_abs_err": p_abs, "printed_max_rel_err": p_rel})
+    return out
 
 
 # --- segment measurements -------------------------------------------------------------------
@@ -249,7 +258,8 @@ class Aggregate:
     FIELDS = ("segments", "above", "above10", "ratio_n", "model_above", "model_n", "abs_above", "abs_n",
               *(f"cause_{c}" for c in ("terminator", "off_centre", "varying_lv", "normal_blend")))
     MAXES = ("ratio_max", "err_max", "model_ratio_max", "abs_mid_ratio_max", "abs_seg_ratio_max", "xi_max",
-             "err_max_xi4", "pred_phong_dev_max", "param_shift_max")
+             "err_max_xi4", "pred_phong_dev_max", "param_shift_max", "model_abs_mid_ratio_max",
+             "model_abs_seg_ratio_max")
 
     def __init__(self) -> None:
         self.data: dict[tuple, dict[str, Any]] = {}
@@ -262,7 +272,7 @@ class Aggregate:
 
     def select(self, **match: Any) -> dict[str, Any]:
         """Sum of the entries whose key fields equal ``match`` (a value may be a tuple of allowed ones)."""
-        names = ("method", "component", "n", "projection", "light_type", "mesh", "clamped", "tail")
+        names = ("method", "component", "n", "projection", "light_type", "mesh", "clamped", "tail", "nl_band")
         out = {**{f: 0 for f in self.FIELDS}, **{m: -np.inf for m in self.MAXES},
                "ratio_hist": np.zeros(len(RATIO_EDGES) - 1, dtype=np.int64)}
         for key, e in self.data.items():
@@ -285,6 +295,11 @@ def ratio_quantile(hist: np.ndarray, q: float) -> float:
     return float(10.0 ** RATIO_EDGES[min(idx + 1, len(RATIO_EDGES) - 1)])
 
 
+def _q(entry: dict[str, Any], q: float) -> float:
+    """Quantile of err/bound of an aggregate entry (histogram bin edge, capped at the exact maximum)."""
+    return min(ratio_quantile(entry["ratio_hist"], q), entry["ratio_max"])
+
+
 @dataclass
 class SegmentResults:
     rows: list[dict[str, Any]] = field(default_factory=list)
@@ -297,14 +312,17 @@ class SegmentResults:
 
     def add_hist(self, key: tuple, xi_deg: np.ndarray, err: np.ndarray) -> None:
         ok = np.isfinite(err) & (xi_deg > 0)
-        h, _, _ = np.histogram2d(np.log10(xi_deg[ok]), np.log10(np.maximum(err[ok] * 100.0, 1e-12)),
-                                 bins=(XI_EDGES, ERR_EDGES))
+        # values beyond the grid are drawn in its first or last bin
+        x = np.clip(np.log10(xi_deg[ok]), XI_EDGES[0], XI_EDGES[-1] - 1e-9)
+        y = np.clip(np.log10(np.maximum(err[ok] * 100.0, 1e-12)), ERR_EDGES[0], ERR_EDGES[-1] - 1e-9)
+        h, _, _ = np.histogram2d(x, y, bins=(XI_EDGES, ERR_EDGES))
         self.hists[key] = self.hists.get(key, 0) + h
 
 
 def _update(entry: dict[str, Any], sel: np.ndarray, *, above, above10, ratio, ratio_ok, err, xi_deg,
             cause=None, model_above=None, model_ratio=None, abs_ratio_mid=None, abs_ratio_seg=None,
-            pred_dev=None, param_shift=None, component="diffuse") -> None:
+            model_abs_ratio_mid=None, model_abs_ratio_seg=None, pred_dev=None, param_shift=None,
+            component="diffuse") -> None:
     def mx(name: str, values: np.ndarray, where: np.ndarray) -> None:
         v = values[where & np.isfinite(values)]
         if v.size:
@@ -333,6 +351,8 @@ def _update(entry: dict[str, Any], sel: np.ndarray, *, above, above10, ratio, ra
         entry["abs_above"] += int((ok & (abs_ratio_mid > 1.0)).sum())
         mx("abs_mid_ratio_max", abs_ratio_mid, ok)
         mx("abs_seg_ratio_max", abs_ratio_seg, ok)
+        mx("model_abs_mid_ratio_max", model_abs_ratio_mid, ok)
+        mx("model_abs_seg_ratio_max", model_abs_ratio_seg, ok)
     if pred_dev is not None:
         mx("pred_phong_dev_max", pred_dev, sel)
     if param_shift is not None:
@@ -415,15 +435,16 @@ def _with_n(material, n: float):
 
 
 def _record(res: SegmentResults, s: Settings, rng, st, g, lg, img, ref, ctx, comp, n, method, *, light, material):
-    e = st.segment_errors(img, ref, g, s.threshold)
+    e = st.segment_errors(img, ref, g, s.threshold, eps=s.float_eps)
     measured = np.isfinite(e.max_rel)
     bound = st.diffuse_bound(g.xi) if comp == "diffuse" else st.specular_bound(g.xi, n)
     err = e.max_rel
-    above = measured & (err > bound + s.tol)
-    above10 = measured & (err > 1.1 * bound + s.tol)
+    # above the curve: by more than float32 rounding of the intensities can explain
+    above = measured & (e.max_rel_floor > bound)
+    above10 = measured & (e.max_rel_floor > 1.1 * bound)
     ratio_ok = measured & (bound >= s.ratio_min_bound)
     with np.errstate(divide="ignore", invalid="ignore"):
-        ratio = np.where(bound > 0, err / bound, np.nan)
+        ratio = np.where(bound > 0, np.maximum(e.max_rel_floor, 0.0) / bound, np.nan)
     clamped = lg.clamped
     tail = g.is_tail
     xi_deg = g.xi_deg
@@ -431,14 +452,16 @@ def _record(res: SegmentResults, s: Settings, rng, st, g, lg, img, ref, ctx, com
     cause = None
     if method == "segment":
         img_px = img.reshape(-1, 3)[g.pixel]
-        em = st.segment_errors(img_px, st.model_reference(g, [light], material, comp), g, s.threshold)
+        em = st.segment_errors(img_px, st.model_reference(g, [light], material, comp), g, s.threshold,
+                               eps=s.float_eps)
         mask = np.isfinite(e.pixel_rel)
         pred = st.predicted_errors(g, lg, comp, n, mask)
         pred_phong = st.predicted_errors(g, lg, comp, n, mask, parameter="phong")
-        model_above = np.isfinite(em.max_rel) & (em.max_rel > bound + s.tol)
-        cause = st.classify(above, clamped, pred > bound + s.tol, model_above)
+        model_above = np.isfinite(em.max_rel) & (em.max_rel_floor > bound)
+        # the closed form is float64 from float32-unit end normals (|N| - 1 ~ 1e-7)
+        cause = st.classify(above, clamped, pred > bound * (1.0 + 1e-3) + 2e-7, model_above)
         with np.errstate(divide="ignore", invalid="ignore"):
-            model_ratio = np.where(bound > 0, em.max_rel / bound, np.nan)
+            model_ratio = np.where(bound > 0, np.maximum(em.max_rel_floor, 0.0) / bound, np.nan)
         extra = dict(cause=cause, model_above=model_above, model_ratio=model_ratio, param_shift=g.param_shift)
         const_lv = (ctx["projection"] == "orthographic") & (ctx["light_type"] == "directional")
         if const_lv:
@@ -448,22 +471,28 @@ def _record(res: SegmentResults, s: Settings, rng, st, g, lg, img, ref, ctx, com
             q_d = kd * (lg.e_l * np.maximum(lg.nl_l, 0.0) + lg.e_r * np.maximum(lg.nl_r, 0.0))
             delta = q_d * (1.0 / (2.0 * np.cos(g.xi / 2.0)) - 0.5)
             with np.errstate(divide="ignore", invalid="ignore"):
-                ok = delta >= s.ratio_min_bound * np.maximum(q_d, 1e-30)
-                extra["abs_ratio_mid"] = np.where(ok, e.mid_abs / delta, np.nan)
-                extra["abs_ratio_seg"] = np.where(ok, e.max_abs / delta, np.nan)
+                # absolute errors less the float32 allowance, where Delta_max is well above it
+                ok = (delta >= s.ratio_min_bound * np.maximum(q_d, 1e-30)) & (delta >= 10.0 * s.float_eps) & ~clamped
+                less = lambda x: np.maximum(x - s.float_eps, 0.0) / delta  # noqa: E731
+                extra["abs_ratio_mid"] = np.where(ok, less(e.mid_abs), np.nan)
+                extra["abs_ratio_seg"] = np.where(ok, less(e.max_abs), np.nan)
+                extra["model_abs_ratio_mid"] = np.where(ok, less(em.mid_abs), np.nan)
+                extra["model_abs_ratio_seg"] = np.where(ok, less(em.max_abs), np.nan)
             res.add_hist(("abs", ctx["projection"], ctx["light_type"]), xi_deg,
-                         np.where(q_d > 0, e.max_abs / np.where(q_d > 0, q_d, 1.0), np.nan))
+                         np.where((q_d > 0) & ~clamped, e.max_abs / np.where(q_d > 0, q_d, 1.0), np.nan))
         res.add_hist(("model", comp, n, ctx["projection"], ctx["light_type"]), xi_deg,
                      np.where(clamped, np.nan, em.max_rel))
     res.add_hist((method, comp, n, ctx["projection"], ctx["light_type"]), xi_deg, err)
+    band = np.searchsorted(np.asarray(NL_BANDS), lg.nl_min, side="right")
     for c_flag in (False, True):
         for t_flag in (False, True):
-            sel = measured & (clamped == c_flag) & (tail == t_flag)
-            if not sel.any():
-                continue
-            key = (method, comp, n, ctx["projection"], ctx["light_type"], ctx["mesh"], c_flag, t_flag)
-            _update(res.agg.entry(key), sel, above=above, above10=above10, ratio=ratio, ratio_ok=ratio_ok,
-                    err=err, xi_deg=xi_deg, component=comp, **extra)
+            for b in range(len(NL_BANDS) + 1):
+                sel = measured & (clamped == c_flag) & (tail == t_flag) & (band == b)
+                if not sel.any():
+                    continue
+                key = (method, comp, n, ctx["projection"], ctx["light_type"], ctx["mesh"], c_flag, t_flag, b)
+                _update(res.agg.entry(key), sel, above=above, above10=above10, ratio=ratio, ratio_ok=ratio_ok,
+                        err=err, xi_deg=xi_deg, component=comp, **extra)
     n_meas = int(measured.sum())
     row = {**ctx, "method": method, "component": comp, "n": n if comp == "specular" else "",
            "segments": g.count, "measured": n_meas, "above": int(above.sum()),
@@ -483,17 +512,18 @@ def _record(res: SegmentResults, s: Settings, rng, st, g, lg, img, ref, ctx, com
     pick = np.union1d(rng.choice(idx_all, min(s.sample_any, idx_all.size), replace=False) if idx_all.size else [],
                       rng.choice(idx_above, min(s.sample_above, idx_above.size), replace=False)
                       if idx_above.size else []).astype(np.int64)
+    r5 = lambda v: float(f"{float(v):.5g}")  # noqa: E731
     for i in pick:
         res.sample.append({
             **{k: ctx[k] for k in ("mesh", "width", "view", "projection", "light", "light_type", "k")},
             "method": method, "component": comp, "n": n if comp == "specular" else "",
-            "xi_deg": float(xi_deg[i]), "max_rel_err": float(err[i]), "bound": float(bound[i]),
+            "xi_deg": r5(xi_deg[i]), "max_rel_err": r5(err[i]), "bound": r5(bound[i]),
             "above": bool(above[i]),
             "cause": (st.CAUSES[cause[i]] if cause is not None and cause[i] >= 0 else ""),
-            "clamped": bool(clamped[i]), "tail": bool(tail[i]), "nl_min": float(lg.nl_min[i]),
-            "nh_l": float(lg.nh_l[i]), "nh_r": float(lg.nh_r[i]),
-            "angle_l_deg": float(np.degrees(lg.angle_l[i])), "angle_v_deg": float(np.degrees(lg.angle_v[i])),
-            "len_l": float(g.len_l[i]), "len_r": float(g.len_r[i]), "param_shift": float(g.param_shift[i]),
+            "clamped": bool(clamped[i]), "tail": bool(tail[i]), "nl_min": r5(lg.nl_min[i]),
+            "nh_l": r5(lg.nh_l[i]), "nh_r": r5(lg.nh_r[i]),
+            "angle_l_deg": r5(np.degrees(lg.angle_l[i])), "angle_v_deg": r5(np.degrees(lg.angle_v[i])),
+            "len_l": r5(g.len_l[i]), "len_r": r5(g.len_r[i]), "param_shift": r5(g.param_shift[i]),
         })
 
 
@@ -572,6 +602,7 @@ def measure_speedups(s: Settings, *, log: Callable[[str], None] = print) -> dict
         rows.append({"lights": 1, "method": method, "k": k if k is not None else "", "approx": approx,
                      "time_ms": st_.median_ms, "time_ms_min": st_.min_ms, "time_ms_max": st_.max_ms,
                      "time_ms_phong": base, "speedup": base / st_.median_ms,
+                     "speedup_min": stats["phong"].min_ms / st_.min_ms,
                      "ops_per_px": ops[name][0] / gb.covered, "op_ratio": ops["phong"][0] / max(ops[name][0], 1),
                      "kernels": ops[name][1], "paper_speedup": PAPER_SPEEDUPS.get((k, approx), "")
                      if method == "dichotomy" else ""})
@@ -596,6 +627,7 @@ def measure_speedups(s: Settings, *, log: Callable[[str], None] = print) -> dict
             rows.append({"lights": count, "method": method, "k": k if k is not None else "", "approx": approx,
                          "time_ms": st_.median_ms, "time_ms_min": st_.min_ms, "time_ms_max": st_.max_ms,
                          "time_ms_phong": b, "speedup": b / st_.median_ms,
+                         "speedup_min": sl_stats["phong"].min_ms / st_.min_ms,
                          "ops_per_px": sl_ops[name][0] / gb.covered,
                          "op_ratio": sl_ops["phong"][0] / max(sl_ops[name][0], 1), "kernels": sl_ops[name][1],
                          "paper_speedup": PAPER_SPEEDUPS.get((k, approx), "") if method == "dichotomy" else ""})
@@ -641,17 +673,23 @@ def build_claims(seg: SegmentResults, speed: dict[str, Any], s: Settings) -> lis
 
     def add(claim_id, statement, paper_value, measured_value, unit, conditions, verdict):
         assert verdict in VERDICTS, verdict
+        if not math.isfinite(float(measured_value)):
+            if claim_id in REQUIRED_CLAIMS:
+                raise RuntimeError(f"claim {claim_id}: nothing was measured under its conditions ({conditions})")
+            return  # an extra claim whose conditions this sweep does not reach
         claims.append({"claim_id": claim_id, "statement": statement, "paper_value": paper_value,
                        "measured_value": float(measured_value), "unit": unit, "conditions": conditions,
                        "verdict": verdict})
 
     agg = seg.agg
-    tol_note = (f"'above' means err > bound + {s.tol:g}; ratios only where the bound >= {s.ratio_min_bound:g}; "
-                f"relative errors only where Phong > {s.threshold:g}")
+    tol_note = (f"'above' means |I - R| > bound R + {s.float_eps:g} at some pixel (float32 allowance); ratios use "
+                f"the error less that allowance, only where the bound >= {s.ratio_min_bound:g}; relative errors only "
+                f"where Phong > {s.threshold:g}")
     # k = 1: the midpoint is the mean of the ends
     add("k1_midpoint_mean", "k = 1: the interpolated midpoint of a segment equals the mean of its two end values",
         0.0, seg.midpoint_dev_max, "max |I_mid - (I_l + I_r)/2| / max I",
-        f"segment method, k = 1, every render and light of the sweep ({seg.midpoint_segments} midpoints; end values "
+        f"segment method, k = 1, every render, light and component of the sweep ({seg.midpoint_segments} midpoint "
+        "checks; end values "
         "shaded exactly as the method shades them)",
         "reproduced" if seg.midpoint_dev_max <= 1e-6 else "differs")
 
@@ -680,10 +718,14 @@ def build_claims(seg: SegmentResults, speed: dict[str, Any], s: Settings) -> lis
     # Fig. 2: absolute error at the midpoint
     add("diffuse_abs_bound", "Diffuse absolute error at the segment midpoint <= Q_d (1/sqrt(2(1 + cos xi)) - 1/2) "
         "(Fig. 2)", 1.0, d_ideal["abs_mid_ratio_max"], "max measured/bound",
-        f"as diffuse_rel_bound, midpoint pixel; {100 * d_ideal['abs_above'] / max(d_ideal['abs_n'], 1):.1f} % of "
-        f"midpoints above; over the whole segment (not only the midpoint) the max ratio is "
-        f"{d_ideal['abs_seg_ratio_max']:.3g}: Delta_max is the midpoint's error, not the segment's maximum",
-        "reproduced" if d_ideal["abs_mid_ratio_max"] <= 1.0 + 1e-3 else "holds_narrower")
+        f"as diffuse_rel_bound, midpoint pixel, Q_d = I_dl + I_dr of the segment; "
+        f"{100 * d_ideal['abs_above'] / max(d_ideal['abs_n'], 1):.1f} % of midpoints above (Phong's normal again); "
+        f"against the normalised-sum reference the midpoint ratio is at most "
+        f"{d_ideal['model_abs_mid_ratio_max']:.4f}, but over the whole segment it reaches "
+        f"{d_ideal['model_abs_seg_ratio_max']:.3f}: Delta_max is the midpoint's error, and with unequal end values "
+        f"the largest absolute error lies off the midpoint",
+        "reproduced" if d_ideal["abs_mid_ratio_max"] <= 1.0 + 1e-3 else
+        ("holds_narrower" if d_ideal["model_abs_mid_ratio_max"] <= 1.0 + 1e-2 else "differs"))
 
     # specular relative bound
     sp_ideal = agg.select(method="segment", component="specular", projection="orthographic",
@@ -721,10 +763,11 @@ def build_claims(seg: SegmentResults, speed: dict[str, Any], s: Settings) -> lis
         f"Phong > {s.threshold:g}", "reproduced" if spec_low["err_max_xi4"] <= 0.04 else "differs")
 
     # approximations
+    design = {h["poly"]: h for h in design_range_hypothesis()}
     for poly in ("linear", "quadratic"):
         claimed_abs, claimed_rel = an.PAPER_CLAIMED_ERRORS[poly]
         coeffs = an.PAPER_APPROXIMATIONS[poly]
-        z_min = 2.0 * math.cos(math.radians(max(XI_RANGES_DEG)))
+        z_min = 2.0 * math.cos(math.radians(CLAIM_XI_DEG))
         e_abs, e_rel = an.approximation_errors(coeffs, z_min)
         w_abs = math.degrees(an.widest_xi_for_bound(coeffs, max_abs=claimed_abs))
         w_rel = math.degrees(an.widest_xi_for_bound(coeffs, max_rel=claimed_rel))
@@ -737,10 +780,16 @@ def build_claims(seg: SegmentResults, speed: dict[str, Any], s: Settings) -> lis
                 f"{'absolute' if kind == 'abs' else 'relative'} error <= "
                 f"{claimed if kind == 'abs' else 100 * claimed:g}{'' if kind == 'abs' else ' %'}",
                 claimed if kind == "abs" else 100 * claimed, value if kind == "abs" else 100 * value, unit,
-                f"z in [2 cos 30 deg, 2] = [{z_min:.4f}, 2] (segments with xi <= 30 deg; the paper states no range); "
+                f"z in [2 cos {CLAIM_XI_DEG:g} deg, 2] = [{z_min:.4f}, 2] (segments with xi <= {CLAIM_XI_DEG:g} deg; "
+                f"the paper states no range); "
                 + (f"the bound holds for xi <= {widest:.2f} deg" if widest > 0 else
                    f"the bound fails at every xi: at z = 2 (xi -> 0) the error is already {at2:.2g} "
-                   f"(relative {2 * at2:.2g})"), verdict)
+                   f"(relative {2 * at2:.2g})")
+                + f"; the claimed values are close to the errors of the unrounded minimax {poly} over xi <= 45 deg "
+                  f"({' '.join(f'{c:.5f}' for c in design[poly]['minimax_coefficients'])}: "
+                  f"{design[poly]['minimax_max_abs_err']:.2g} / {100 * design[poly]['minimax_max_rel_err']:.3g} %), "
+                + ("which rounds to the printed coefficients" if design[poly]["rounded_is_printed"] else
+                     "which does not round to the printed coefficients"), verdict)
 
     # speed-ups
     rows1 = [r for r in speed["rows"] if r["lights"] == 1]
@@ -758,7 +807,8 @@ def build_claims(seg: SegmentResults, speed: dict[str, Any], s: Settings) -> lis
             f"Dr.Jit kernel time, median of {s.repeats}, interleaved with Phong in one process on one G-buffer "
             f"({sp['mesh']}, {sp['width']}x{sp['height']}, median span {sp['median_span_px']:.0f} px, "
             f"{100 * sp['share_px_in_spans_ge_32']:.0f} % of pixels in spans >= 32 px), 1 directional light, {hw}; "
-            f"Dr.Jit IR op-count ratio {r['op_ratio']:.2f}; {multi_txt}; reproduced if within "
+            f"min-over-repeats ratio {r['speedup_min']:.2f}; Dr.Jit IR op-count ratio {r['op_ratio']:.2f}; "
+            f"{multi_txt}; reproduced if within "
             f"{100 * SPEEDUP_TOLERANCE:.0f} %", "reproduced" if ok else "differs")
     g = next(x for x in rows1 if x["method"] == "gouraud")
     ratio = g["time_ms_phong"] / g["time_ms"]
@@ -787,7 +837,7 @@ def _centred_specular_check() -> float:
 
 
 def write_csv(path: Path, rows: list[dict[str, Any]], columns: Iterable[str] | None = None,
-              *, compress: bool = False) -> None:
+              *, compress: bool = False, digits: int | None = None) -> None:
     cols = list(columns) if columns is not None else (list(rows[0]) if rows else [])
     for r in rows:  # rows may carry optional fields (e.g. causes): union in first-seen order
         for c in r:
@@ -797,7 +847,7 @@ def write_csv(path: Path, rows: list[dict[str, Any]], columns: Iterable[str] | N
     w = csv.DictWriter(buf, fieldnames=cols, extrasaction="ignore", lineterminator="\n")
     w.writeheader()
     for r in rows:
-        w.writerow({c: (_csv_value(r.get(c, ""))) for c in cols})
+        w.writerow({c: (_csv_value(r.get(c, ""), digits)) for c in cols})
     if compress:
         with gzip.open(path, "wt", newline="") as f:
             f.write(buf.getvalue())
@@ -805,9 +855,11 @@ def write_csv(path: Path, rows: list[dict[str, Any]], columns: Iterable[str] | N
         path.write_text(buf.getvalue())
 
 
-def _csv_value(v: Any) -> Any:
+def _csv_value(v: Any, digits: int | None = None) -> Any:
     if isinstance(v, (float, np.floating)):
-        return repr(float(v)) if math.isfinite(v) else ("nan" if math.isnan(v) else str(float(v)))
+        if not math.isfinite(v):
+            return "nan" if math.isnan(v) else str(float(v))
+        return repr(float(v)) if digits is None else f"{float(v):.{digits}g}"
     if isinstance(v, np.integer):
         return int(v)
     if isinstance(v, np.bool_):
@@ -840,7 +892,7 @@ def segment_tables(seg: SegmentResults, s: Settings) -> dict[str, list[dict[str,
                     "component": comp if comp == "diffuse" else f"specular n={n:g}",
                     "camera": proj, "light": lt, "terminator": clamp_label, "segments": e["segments"],
                     "above %": 100 * e["above"] / e["segments"], "above by >10 % %": 100 * e["above10"] / e["segments"],
-                    "median ratio": ratio_quantile(e["ratio_hist"], 0.5), "p99 ratio": ratio_quantile(e["ratio_hist"], 0.99),
+                    "median ratio": _q(e, 0.5), "p99 ratio": _q(e, 0.99),
                     "max ratio": e["ratio_max"], "vs model above %": 100 * e["model_above"] / max(e["model_n"], 1),
                     **{f"{c} %": 100 * e[f"cause_{c}"] / above for c in CAUSE_LABELS},
                 })
@@ -854,7 +906,7 @@ def segment_tables(seg: SegmentResults, s: Settings) -> dict[str, list[dict[str,
                 continue
             by_mesh.append({"component": comp if comp == "diffuse" else f"specular n={n:g}", "mesh": mesh,
                             "segments": e["segments"], "above %": 100 * e["above"] / e["segments"],
-                            "p99 ratio": ratio_quantile(e["ratio_hist"], 0.99), "max ratio": e["ratio_max"],
+                            "p99 ratio": _q(e, 0.99), "max ratio": e["ratio_max"],
                             "param shift max": e["param_shift_max"], "xi max (deg)": e["xi_max"]})
     tails = []
     for comp, n in comps[:1] + [c for c in comps if c[1] == 100.0]:
@@ -865,6 +917,16 @@ def segment_tables(seg: SegmentResults, s: Settings) -> dict[str, list[dict[str,
                 tails.append({"component": comp if comp == "diffuse" else f"specular n={n:g}", "segment": t_label,
                               "segments": e["segments"], "above %": 100 * e["above"] / e["segments"],
                               "max ratio": e["ratio_max"], "xi max (deg)": e["xi_max"]})
+    by_nl = []
+    for comp, n in comps[:1] + [c for c in comps if c[1] == 100.0]:
+        for b, label in enumerate(NL_BAND_LABELS):
+            e = agg.select(method="segment", component=comp, n=n, projection="orthographic",
+                           light_type="directional", clamped=False, nl_band=b)
+            if e["segments"]:
+                by_nl.append({"component": comp if comp == "diffuse" else f"specular n={n:g}",
+                              "smallest N·L on the segment": label, "segments": e["segments"],
+                              "above %": 100 * e["above"] / e["segments"],
+                              "p99 ratio": _q(e, 0.99), "max ratio": e["ratio_max"]})
     dich = []
     for method in ["segment"] + [f"dichotomy_{a}" for a in s.dichotomy_approx]:
         for comp, n in [("diffuse", 1.0)] + [("specular", float(x)) for x in s.dichotomy_exponents]:
@@ -874,7 +936,7 @@ def segment_tables(seg: SegmentResults, s: Settings) -> dict[str, list[dict[str,
                     dich.append({"method": method, "component": comp if comp == "diffuse" else f"specular n={n:g}",
                                  "camera": proj, "light": lt, "segments": e["segments"],
                                  "above %": 100 * e["above"] / e["segments"],
-                                 "median ratio": ratio_quantile(e["ratio_hist"], 0.5),
+                                 "median ratio": _q(e, 0.5),
                                  "max ratio": e["ratio_max"], "max err %": 100 * e["err_max"]})
     total = agg.select(method="segment")
     total_d = agg.select(method="segment", component="diffuse")
@@ -883,7 +945,8 @@ def segment_tables(seg: SegmentResults, s: Settings) -> dict[str, list[dict[str,
                 "above by >10 % %": 100 * e["above10"] / max(e["segments"], 1),
                 **{f"{c} %": 100 * e[f"cause_{c}"] / max(e["above"], 1) for c in CAUSE_LABELS}}
                for name, e in (("diffuse", total_d), ("specular (all n)", total_s), ("both", total))]
-    return {"by_condition": by_condition, "by_mesh": by_mesh, "tails": tails, "dichotomy": dich, "overall": overall}
+    return {"by_condition": by_condition, "by_mesh": by_mesh, "by_nl": by_nl, "tails": tails, "dichotomy": dich,
+            "overall": overall}
 
 
 # --- figures ------------------------------------------------------------------------------------
@@ -962,7 +1025,8 @@ def _save(fig, path: Path) -> Path:
     return path
 
 
-def _hist_panel(ax, h, curve_x_deg, curve_y_pct, *, title: str, sample=None, cmap="Greys"):
+def _hist_panel(ax, h, curve_x_deg, curve_y_pct, *, title: str, sample=None, cmap="Greys",
+                curve_label: str = "analytic δ_max"):
     from matplotlib.colors import LogNorm
 
     if h is not None and np.any(h > 0):
@@ -970,12 +1034,12 @@ def _hist_panel(ax, h, curve_x_deg, curve_y_pct, *, title: str, sample=None, cma
         y = 10.0 ** ERR_EDGES
         ax.pcolormesh(x, y, np.where(h.T > 0, h.T, np.nan), norm=LogNorm(vmin=1, vmax=max(h.max(), 2)),
                       cmap=cmap, shading="auto")
-    ax.plot(curve_x_deg, curve_y_pct, "k-", lw=1.5, label="analytic δ_max")
+    ax.plot(curve_x_deg, curve_y_pct, "k-", lw=1.5, label=curve_label)
     if sample:
         for cause, colour in CAUSE_COLOURS.items():
             pts = [r for r in sample if r["cause"] == cause]
             if pts:
-                ax.scatter([r["xi_deg"] for r in pts], [max(100 * r["max_rel_err"], 1e-7) for r in pts], s=5,
+                ax.scatter([r["xi_deg"] for r in pts], [max(100 * r["max_rel_err"], 1e-7) for r in pts], s=7,
                            c=colour, alpha=0.6, lw=0, label=f"above: {CAUSE_LABELS[cause]}")
     ax.set_xscale("log")
     ax.set_yscale("log")
@@ -1029,7 +1093,8 @@ def measured_figures(seg: SegmentResults, s: Settings, out: Path) -> list[Path]:
         if key[0] == "abs" and key[1] == "orthographic" and key[2] == "directional":
             h = hv if h is None else h + hv
     _hist_panel(ax, h, xs, 100 * (1 / (2 * np.cos(np.radians(xs) / 2)) - 0.5),
-                title="Fig. 2 measured: max |error| / Q_d (orthographic, directional)")
+                title="Fig. 2 measured: max |error| / Q_d\n(orthographic, directional, unclamped segments)",
+                curve_label="analytic Δ_max / Q_d = 1/(2 cos(ξ/2)) − 1/2")
     ax.set_ylabel("max absolute error in the segment / Q_d (%)")
     ax.legend(fontsize=8, loc="lower right")
     paths.append(_save(fig, out / "measured_abs.png"))
@@ -1044,7 +1109,17 @@ def measured_figures(seg: SegmentResults, s: Settings, out: Path) -> list[Path]:
                     100 * (1 - np.cos(np.radians(xs) / 2) ** n), title=f"specular, n = {n:g}, all views and lights",
                     sample=[r for r in samp if r["component"] == "specular" and r["n"] == float(n)])
         ax.legend(fontsize=6, loc="lower right")
-    for ax in list(axes.flat)[len(ns):]:
+    spare = list(axes.flat)[len(ns):]
+    if spare:
+        n_show = max([n for n in ns if n <= 100] or ns)
+        _hist_panel(spare[0], _sum_hists(seg.hists, method="segment", component="specular", n=float(n_show),
+                                         projection="orthographic", light_type="directional"), xs,
+                    100 * (1 - np.cos(np.radians(xs) / 2) ** n_show),
+                    title=f"specular, n = {n_show:g}, orthographic camera, directional light",
+                    sample=[r for r in samp if r["component"] == "specular" and r["n"] == float(n_show)
+                            and r["projection"] == "orthographic" and r["light_type"] == "directional"])
+        spare[0].legend(fontsize=6, loc="lower right")
+    for ax in spare[1:]:
         ax.axis("off")
     fig.suptitle("Fig. 4 measured: specular term, segment method vs per-pixel Phong")
     paths.append(_save(fig, out / "measured_specular.png"))
@@ -1153,8 +1228,8 @@ def claims_markdown(claims, approx_rows, widest, nearest, tables, speed, seg: Se
               f"ambient, the last segment of a span extrapolated as in the paper). For every segment with interior "
               f"pixels: ξ from its two end normals (exactly those the method shades), and the largest relative "
               f"error of its interior pixels against per-pixel Phong (pixels where Phong ≤ {s.threshold:g} left "
-              f"out). A segment is *above the curve* when its error exceeds δ_max(ξ) by more than {s.tol:g} "
-              f"(float32 noise). Causes are assigned in this order: *terminator* (N·L ≤ 0 or N·H ≤ 0 somewhere on "
+              f"out). A segment is *above the curve* when at one of its pixels |I − R| > δ_max(ξ)·R + "
+              f"{s.float_eps:g} (an allowance for float32 rounding of the intensities). Causes are assigned in this order: *terminator* (N·L ≤ 0 or N·H ≤ 0 somewhere on "
               f"the segment), *highlight off-centre* (the closed-form error from the end values N_l·H, N_r·H with "
               f"constant L, H and normalised-sum normals already exceeds the bound), *L or V varies* (the error "
               f"against a reference shaded with the normalised-sum normal but each pixel's own L and V exceeds the "
@@ -1172,6 +1247,8 @@ def claims_markdown(claims, approx_rows, widest, nearest, tables, speed, seg: Se
               "curve.", "", md_table(tables["by_condition"], list(tables["by_condition"][0])), "",
               "### By mesh (orthographic, directional, unclamped)", "",
               md_table(tables["by_mesh"], list(tables["by_mesh"][0])) if tables["by_mesh"] else "", "",
+              "### By distance to the terminator (orthographic, directional, unclamped)", "",
+              md_table(tables["by_nl"], list(tables["by_nl"][0])) if tables["by_nl"] else "", "",
               "### Last segments of spans (extrapolated end point; orthographic, directional, unclamped)", "",
               md_table(tables["tails"], list(tables["tails"][0])) if tables["tails"] else "", "",
               "### Dichotomy against the same curve (unclamped)", "",
@@ -1184,13 +1261,16 @@ def claims_markdown(claims, approx_rows, widest, nearest, tables, speed, seg: Se
               md_table(approx_rows, list(APPROX_COLUMNS)), "",
               "Widest ξ_max over which each claimed bound holds:", "",
               md_table(widest, ["poly", "source", "bound", "claimed_abs", "claimed_rel", "widest_xi_deg", "z_min"]), "",
-              f"The printed quadratic is closest to the least-squares fit over ξ ≤ {nearest['xi_max_deg']:.1f}° "
-              f"(z ≥ {nearest['z_min']:.3f}): {', '.join(f'{c:.5f}' for c in nearest['coefficients'])} (largest "
-              f"coefficient difference {nearest['max_coeff_diff']:.4f}); unrounded, that fit has max errors "
-              f"{nearest['max_abs_err']:.2g} / {100 * nearest['max_rel_err']:.2g} %, rounded to three decimals "
-              f"{nearest['rounded_max_abs_err']:.2g} / {100 * nearest['rounded_max_rel_err']:.2g} %. So 2·10⁻⁵ is "
-              f"out of reach of any 3-decimal quadratic on that range: the coefficients would need about five "
-              f"significant digits.", "", "![approximations](approximations.png)", "",
+              "Where the claimed numbers come from. The paper's bounds are those of the *best* polynomials over "
+              f"ξ ≤ {nearest[0]['xi_max_deg']:g}° (z ∈ [√2, 2]); the printed coefficients are those polynomials "
+              "rounded to two (linear) and three (quadratic) decimals, and the rounding, not the fit, sets the real "
+              "error:", "",
+              md_table([{**h, "minimax_coefficients": " ".join(f"{c:.5f}" for c in h["minimax_coefficients"]),
+                         "rounded": " ".join(f"{c:g}" for c in h["rounded"])} for h in nearest],
+                       ["poly", "minimax_coefficients", "minimax_max_abs_err", "minimax_max_rel_err", "claimed_abs",
+                        "claimed_rel", "rounded", "rounded_is_printed", "printed_max_abs_err",
+                        "printed_max_rel_err"]), "",
+"![approximations](approximations.png)", "",
               "## Speed-ups", ""]
     sp = speed["spans"]
     rows1 = [r for r in speed["rows"] if r["lights"] == 1]
@@ -1201,12 +1281,15 @@ def claims_markdown(claims, approx_rows, widest, nearest, tables, speed, seg: Se
               f"all methods interleaved in one process ({s.warmup} warm-up rounds compile the kernels). "
               f"`op_ratio` = Phong's Dr.Jit IR operations (kernel size × ops) / the method's. `copy_floor` reads one "
               f"normal and writes one colour per pixel: Phong's memory traffic with no shading.", "",
-              md_table(rows1, ["method", "k", "approx", "time_ms", "speedup", "paper_speedup", "ops_per_px",
-                               "op_ratio", "kernels"]), ""]
+              md_table(rows1, ["method", "k", "approx", "time_ms", "time_ms_min", "speedup", "speedup_min",
+                               "paper_speedup", "ops_per_px", "op_ratio", "kernels"]), "",
+              "`speedup` compares medians, `speedup_min` the fastest of the repeats (less sensitive to other load on "
+              "the machine).", ""]
     multi = [r for r in speed["rows"] if r["lights"] > 1]
     if multi:
         lines += ["With more lights (same G-buffer, diffuse, directional lights spread over the hemisphere):", "",
-                  md_table(multi, ["lights", "method", "k", "approx", "time_ms", "speedup", "op_ratio"]), ""]
+                  md_table(multi, ["lights", "method", "k", "approx", "time_ms", "speedup", "speedup_min", "op_ratio"]),
+                  ""]
     lines += speed.get("notes", [])
     lines += ["", "![speed-ups](speedups.png)", ""]
     return "\n".join(lines) + "\n"
@@ -1219,13 +1302,19 @@ def speed_notes(speed: dict[str, Any]) -> list[str]:
     phong, floor, gouraud = get("phong"), get("copy_floor"), get("gouraud")
     notes = []
     if phong and floor:
-        bw = speed["bytes_phong_per_px"] * speed["spans"]["width"] * speed["spans"]["height"] / (phong["time_ms"] * 1e6)
-        notes.append(f"- Per-pixel Phong takes {phong['time_ms']:.3g} ms; a kernel that only reads the normal and "
-                     f"writes a colour takes {floor['time_ms']:.3g} ms ({phong['time_ms'] / floor['time_ms']:.2f}× "
-                     f"less than Phong's). Phong's diffuse arithmetic (normalised normal from the G-buffer, one dot "
-                     f"product) is nearly free: the pass is limited by moving ~{speed['bytes_phong_per_px']} bytes per "
-                     f"pixel (~{bw:.1f} GB/s here). A combined method can only win by moving fewer bytes, and it moves "
-                     f"more: a per-pixel segment code, gathers of two end values, plus a separate end-point kernel.")
+        t_p, t_f = phong["time_ms_min"], floor["time_ms_min"]
+        bw = speed["bytes_phong_per_px"] * speed["spans"]["width"] * speed["spans"]["height"] / (t_p * 1e6)
+        notes.append(f"- Per-pixel Phong takes {t_p:.3g} ms (fastest of the repeats); a kernel that only reads the "
+                     f"normal and writes a colour takes {t_f:.3g} ms, {100 * t_f / t_p:.0f} % of Phong's time. "
+                     + (f"Phong's diffuse arithmetic (normalised normal from the G-buffer, one dot product) is nearly "
+                        f"free: the pass is limited by moving ~{speed['bytes_phong_per_px']} bytes per pixel "
+                        f"(~{bw:.1f} GB/s here). " if t_f >= 0.8 * t_p else
+                        f"Memory traffic alone (~{speed['bytes_phong_per_px']} bytes per pixel) is that share of "
+                        f"Phong's time; the rest is its arithmetic. ")
+                     + f"A combined method can only win by moving fewer bytes, and its per-pixel "
+                     f"pass still reads a segment code and gathers two end values, while a second kernel shades the "
+                     f"end points; the dichotomy pass also walks k bisection levels per pixel (its IR operations per "
+                     f"pixel grow with k, see ops_per_px).")
     fits = []
     for approx in ("exact", "linear"):
         c, misfit = fit_cost_model([2, 3], [PAPER_SPEEDUPS[(2, approx)], PAPER_SPEEDUPS[(3, approx)]])
@@ -1243,7 +1332,8 @@ def speed_notes(speed: dict[str, Any]) -> list[str]:
             meas.append(f"{approx}: c = {c:.2f}")
     if meas:
         notes.append("- The same model fitted to our measured dichotomy times gives " + "; ".join(meas)
-                     + " (c > 1: an interpolated pixel costs more than a Phong pixel on this G-buffer).")
+                     + " (c is the cost of an interpolated pixel as a fraction of a Phong pixel; c ≥ 1 means it "
+                       "costs as much as or more than shading the pixel exactly).")
     if gouraud and phong:
         notes.append(f"- Gouraud: {gouraud['time_ms']:.3g} ms against Phong's {phong['time_ms']:.3g} ms "
                      f"(Phong/Gouraud = {phong['time_ms'] / gouraud['time_ms']:.2f}×). Our Gouraud blends three "
@@ -1255,10 +1345,12 @@ def speed_notes(speed: dict[str, Any]) -> list[str]:
     multi = [r for r in speed["rows"] if r["lights"] > 1 and r["method"] != "phong"]
     if multi:
         best = max(multi, key=lambda r: r["speedup"])
-        notes.append(f"- With more lights the arithmetic per pixel grows for Phong and not for the interpolated "
-                     f"pixels: the best measured speed-up with {best['lights']} lights is {best['speedup']:.2f}× "
-                     f"({best['method']} k = {best['k']} {best['approx']}). The paper's regime (arithmetic-bound "
-                     f"shading) is where its method pays off.")
+        notes.append(f"- With more lights Phong's arithmetic per pixel grows while the segment method's "
+                     f"interpolated pixels still blend two colours: the best measured speed-up with "
+                     f"{best['lights']} lights is {best['speedup']:.2f}× ({best['method']} k = {best['k']}"
+                     f"{(' ' + best['approx']) if best['approx'] else ''}). The dichotomy method carries N·L of every "
+                     f"light through the bisection (as the paper's formulas do), so its per-pixel work grows with the "
+                     f"lights as well. Arithmetic-bound shading is the regime in which interpolating pays off.")
     return notes
 
 
@@ -1269,6 +1361,17 @@ def readme_section(claims, tables, speed, s: Settings) -> str:
                       "unit": c["unit"], "verdict": c["verdict"]})
     ov = {r["component"]: r for r in tables["overall"]}
     d, sp = ov.get("diffuse", {}), ov.get("specular (all n)", {})
+    rows1 = [r for r in speed["rows"] if r["lights"] == 1]
+
+    def best(method: str) -> dict[str, Any] | None:
+        cands = [r for r in rows1 if r["method"] == method]
+        return max(cands, key=lambda r: r["speedup"]) if cands else None
+
+    b_d, b_s = best("dichotomy"), best("segment")
+    by_k = {(r["k"], r["approx"]): r["speedup"] for r in rows1 if r["method"] == "dichotomy"}
+    gour = next((r for r in rows1 if r["method"] == "gouraud"), None)
+    verdict = {c["claim_id"]: c["verdict"] for c in claims}
+    pct = lambda e, k: e.get(k, float("nan"))  # noqa: E731
     text = ["## Does the paper hold?", "",
             "`shadelab paper` (a few minutes on 2 cores; `--quick` for a smoke run) reproduces every figure and "
             "claim of the paper into `results/paper/`: Figs. 2-4 from the formulas and measured per segment on "
@@ -1276,16 +1379,28 @@ def readme_section(claims, tables, speed, s: Settings) -> str:
             "claim (reproduced, holds_narrower, differs) and the conditions it was measured under.", "",
             md_table(short, ["claim", "paper", "measured", "unit", "verdict"]),
             "![measured error against the bound](results/paper/measured_vs_bound.png)", "",
-            f"In short: the formulas are right for the case the paper analyses, but that case is not the worst. "
-            f"Against per-pixel Phong, {d.get('above %', float('nan')):.0f} % of diffuse segments and "
-            f"{sp.get('above %', float('nan')):.0f} % of specular segments measure above δ_max(ξ): diffuse ones "
-            f"mostly because Phong normalises a blend of unnormalised vertex normals (the paper's exact value is the "
-            f"normalised sum of unit end normals, and against that the bound holds to float precision), and near "
-            f"the terminator; specular ones mostly because the highlight is off-centre on the segment. The "
-            f"printed quadratic approximation misses its claimed accuracy at every ξ, the linear one meets its "
-            f"claims for ξ up to ~16°, and on a CPU G-buffer, where per-pixel Phong is memory-bound, the combined "
-            f"methods are slower than Phong with one light, not 1.3-2.1× faster. Details and all tables: "
-            f"[results/paper/claims.md](results/paper/claims.md).", ""]
+            f"In short. The error formulas are right for the case the paper analyses (constant L and H, the "
+            f"normalised sum of two unit end normals as the exact value, a centred highlight), but that case is not "
+            f"the worst one. Against per-pixel Phong {pct(d, 'above %'):.0f} % of diffuse segments and "
+            f"{pct(sp, 'above %'):.0f} % of specular segments measure above δ_max(ξ). Diffuse: mostly because Phong "
+            f"normalises a blend of *unnormalised* vertex normals (so its normal runs along the segment at a "
+            f"different rate; against the normalised sum the bound holds to float precision: "
+            f"diffuse_rel_bound_model is {verdict.get('diffuse_rel_bound_model')}), with the largest excesses near the "
+            f"terminator, and where a point light or perspective makes L and V vary. Specular: mostly because the "
+            f"highlight is off-centre on the segment, where linear interpolation of (N·H)^n overshoots by many "
+            f"times δ_max. The 4 % claim fails at its own corner (5.9 % at ξ = 4°, n = 100). The printed quadratic "
+            f"for 1/√(2+z) misses its claimed accuracy at every ξ (its coefficients are a good fit rounded to "
+            f"three decimals); the linear one meets its claims for ξ up to ~16°. On this CPU G-buffer per-pixel "
+            f"Phong is memory-bound (a kernel that only copies its normal takes nearly as long), so interpolating "
+            f"saves little arithmetic that matters"
+            + (f": with one light the dichotomy method measures {by_k.get((2, 'exact'), float('nan')):.2f}× / "
+               f"{by_k.get((2, 'linear'), float('nan')):.2f}× (k = 2, exact / linear) and "
+               f"{by_k.get((3, 'exact'), float('nan')):.2f}× / {by_k.get((3, 'linear'), float('nan')):.2f}× (k = 3) "
+               f"against the paper's 1.3× / 1.8× and 1.48× / 2.09×; the best of the segment method is "
+               f"{b_s['speedup']:.2f}× (k = {b_s['k']})" if b_d and b_s else "")
+            + (f"; Gouraud takes {gour['time_ms'] / gour['time_ms_phong']:.2f}× Phong's time, not 1/50"
+               if gour else "")
+            + ". Details and all tables: [results/paper/claims.md](results/paper/claims.md).", ""]
     return "\n".join(text)
 
 
@@ -1308,13 +1423,13 @@ def run_paper(out: Path, settings: Settings, *, log: Callable[[str], None] = pri
     write_csv(out / "approximations.csv", approx_rows, APPROX_COLUMNS)
     widest = widest_rows()
     write_csv(out / "approximations_widest.csv", widest)
-    nearest = nearest_fit_range("quadratic")
+    nearest = design_range_hypothesis()
     written += [out / "approximations.csv", out / "approximations_widest.csv", approximation_figure(out)]
     log("  approximations done; measuring segments")
     t_seg = time.perf_counter()
     seg = measure_segments(settings, log=log)
     t_seg = time.perf_counter() - t_seg
-    write_csv(out / "segments_summary.csv", seg.rows)
+    write_csv(out / "segments_summary.csv", seg.rows, digits=6)
     write_csv(out / "segments_sample.csv.gz", seg.sample, compress=True)
     tables = segment_tables(seg, settings)
     written += [out / "segments_summary.csv", out / "segments_sample.csv.gz", *measured_figures(seg, settings, out)]
@@ -1325,7 +1440,7 @@ def run_paper(out: Path, settings: Settings, *, log: Callable[[str], None] = pri
     mach = machine()
     speed["cpu"], speed["variant"] = mach.get("cpu"), mach.get("variant")
     speed["notes"] = speed_notes(speed)
-    write_csv(out / "speedups.csv", speed["rows"])
+    write_csv(out / "speedups.csv", speed["rows"], digits=6)
     written += [out / "speedups.csv", speedup_figure(speed, out)]
     claims = build_claims(seg, speed, settings)
     write_csv(out / "claims.csv", claims, CLAIM_COLUMNS)
@@ -1338,7 +1453,7 @@ def run_paper(out: Path, settings: Settings, *, log: Callable[[str], None] = pri
                 "settings": asdict(settings), "started": started, "ended": now(), "wall_s": wall,
                 "segments_s": t_seg, "timing_s": t_speed, "renders": seg.renders,
                 "segment_runs": len(seg.rows), "spans_timing": speed["spans"], "machine": mach,
-                "files": sorted(p.name for p in written) + ["manifest.json"], "nearest_quadratic_fit": nearest,
+                "files": sorted(p.name for p in written) + ["manifest.json"], "design_range_hypothesis": nearest,
                 "variant": sl.describe().get("variant")}
     (out / "manifest.json").write_text(json.dumps(manifest, indent=2, default=str) + "\n")
     log(f"  {len(claims)} claims, wall {wall:.0f} s (segments {t_seg:.0f} s, timing {t_speed:.0f} s)")

@@ -314,13 +314,16 @@ class SegmentErrors:
     """Per-segment errors of an interpolated image against a reference.
 
     ``max_rel``: largest relative error over the interior pixels (NaN if no pixel passes
-    the threshold); ``max_abs``: largest absolute error (max over channels);
-    ``mid_rel``, ``mid_abs``: the same at the midpoint pixel (NaN without one);
-    ``measured``: interior pixels that entered ``max_rel``; ``pixel_rel``: the per-pixel
-    relative errors, ``(P,)``.
+    the threshold); ``max_rel_floor``: the same with a float allowance taken off each
+    pixel, ``|I − R| / R − eps / R`` (what exceeds a bound by more than float32 rounding of
+    the intensities can explain); ``max_abs``: largest absolute error (max over channels);
+    ``mid_rel``, ``mid_abs``: relative and absolute error at the midpoint pixel (NaN
+    without one); ``measured``: interior pixels that entered ``max_rel``; ``pixel_rel``:
+    the per-pixel relative errors, ``(P,)``.
     """
 
     max_rel: np.ndarray
+    max_rel_floor: np.ndarray
     max_abs: np.ndarray
     mid_rel: np.ndarray
     mid_abs: np.ndarray
@@ -328,14 +331,20 @@ class SegmentErrors:
     pixel_rel: np.ndarray
 
 
-def segment_errors(image, reference, geom: SegmentGeometry, threshold: float = 1e-3) -> SegmentErrors:
+def segment_errors(image, reference, geom: SegmentGeometry, threshold: float = 1e-3, *,
+                   eps: float = 1e-6) -> SegmentErrors:
     """Errors of ``image`` against ``reference`` on every segment of ``geom``.
 
     ``image`` and ``reference`` are ``(H, W, 3)`` arrays (or Dr.Jit colours of the whole
-    image), or ``(P, 3)`` arrays already restricted to ``geom``'s interior pixels.
+    image), or ``(P, 3)`` arrays already restricted to ``geom``'s interior pixels. ``eps``
+    is the absolute allowance of :attr:`SegmentErrors.max_rel_floor` (float32 intensities
+    of order 1 carry rounding errors of a few 1e-7).
     """
     img, ref = _pixels_of(image, geom), _pixels_of(reference, geom)
     rel = pixel_relative_error(img, ref, threshold)
+    usable = ref > threshold
+    ref_min = np.where(usable, ref, np.inf).min(axis=1)
+    floor = rel - eps / ref_min
     abs_err = np.abs(img - ref).max(axis=1)
     has_mid = geom.mid >= 0
     mid_rel = np.full(geom.count, np.nan)
@@ -343,8 +352,9 @@ def segment_errors(image, reference, geom: SegmentGeometry, threshold: float = 1
     mid_rel[has_mid] = rel[geom.mid[has_mid]]
     mid_abs[has_mid] = abs_err[geom.mid[has_mid]]
     measured = np.add.reduceat(np.isfinite(rel).astype(np.int64), geom.starts) if geom.count else np.zeros(0, int)
-    return SegmentErrors(max_rel=segment_max(rel, geom), max_abs=segment_max(abs_err, geom),
-                         mid_rel=mid_rel, mid_abs=mid_abs, measured=measured, pixel_rel=rel)
+    return SegmentErrors(max_rel=segment_max(rel, geom), max_rel_floor=segment_max(floor, geom),
+                         max_abs=segment_max(abs_err, geom), mid_rel=mid_rel, mid_abs=mid_abs, measured=measured,
+                         pixel_rel=rel)
 
 
 def model_normals_unscaled(geom: SegmentGeometry) -> np.ndarray:
