@@ -44,7 +44,12 @@ def write_reports(results: Path, out_dir: Path) -> list[Path]:
 
 def cmd_run(args: argparse.Namespace) -> int:
     from .config import ConfigError, load_config
+    from .executors import ExecutorError, make_executor  # imports no Dask
 
+    try:
+        executor = make_executor(args.executor, args.scheduler, args.workers)
+    except ExecutorError as exc:
+        raise UsageError(str(exc)) from exc
     try:
         cfg, raw = load_config(args.config)
         only = _parse_only(args.only or [])
@@ -87,10 +92,16 @@ def cmd_run(args: argparse.Namespace) -> int:
                 print("   ", run_label(run))
         return EXIT_OK
     try:
-        summary = sweep.run(progress=not args.no_progress)
+        executor.start()  # connects before anything is written
+    except ExecutorError as exc:
+        raise UsageError(str(exc)) from exc
+    try:
+        summary = sweep.run(progress=not args.no_progress, executor=executor)
     except KeyboardInterrupt:
         print(f"\ninterrupted: finished rows are in {out_dir / 'results.csv'}; rerun with --resume", file=sys.stderr)
         return EXIT_INTERRUPTED
+    finally:
+        executor.close()
     written = write_reports(out_dir / "results.csv", out_dir)
     print(f"{summary.done} runs done, {summary.skipped} already in results, {summary.failed} failed -> {out_dir}")
     for path in written[:1]:
@@ -154,6 +165,12 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--dry-run", action="store_true", help="print the expanded grid and a time estimate only")
     run.add_argument("--only", nargs="+", metavar="KEY=VALUE", help="run only the runs whose fields match")
     run.add_argument("--no-progress", action="store_true", help="no progress bar")
+    run.add_argument("--executor", choices=("local", "dask"), default="local",
+                     help="local: this process (default); dask: one task per G-buffer group on a Dask cluster")
+    run.add_argument("--scheduler", metavar="tcp://HOST:PORT",
+                     help="with --executor dask: the cluster's scheduler (default: a local cluster on this machine)")
+    run.add_argument("--workers", type=int, metavar="N",
+                     help="with --executor dask and no --scheduler: worker processes (default: half the cores)")
     run.add_argument("-v", "--verbose", action="store_true", help="with --dry-run: list every run")
     run.set_defaults(func=cmd_run)
 

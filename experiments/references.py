@@ -5,6 +5,8 @@ from __future__ import annotations
 
 import hashlib
 import json
+import os
+import uuid
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
@@ -84,7 +86,8 @@ class GroupReferences:
         out = {"image": gt.image, "valid": gt.valid, "model": model, "surface": np.array(gt.surface)}
         if path is not None:
             path.parent.mkdir(parents=True, exist_ok=True)
-            tmp = path.with_suffix(".tmp.npz")
+            # A unique name: workers of a Dask sweep may write the same entry at once.
+            tmp = path.with_name(f".{path.stem}.{os.getpid()}.{uuid.uuid4().hex[:8]}.tmp.npz")
             np.savez_compressed(tmp, **out)
             tmp.replace(path)
         return out | {"surface": gt.surface}

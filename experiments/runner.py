@@ -1,9 +1,18 @@
-"""Running a sweep: per G-buffer group, render once, then shade, measure and time each run."""
+"""Running a sweep: per G-buffer group, render once, then shade, measure and time each run.
+
+A group's work is :meth:`Sweep.compute_group`; the module-level :func:`compute_group` runs the
+same method from plain arguments in any process (it builds the mesh, G-buffer and references
+itself). The local executor (:mod:`experiments.executors`) calls the method in this process,
+the Dask executor the function on cluster workers; either way the driver alone writes
+``results.csv`` and ``manifest.json``.
+"""
 
 from __future__ import annotations
 
 import dataclasses
+import functools
 import json
+import socket
 
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -20,7 +29,7 @@ from .config import Config, SceneCfg
 from .grid import Run, expand, groups
 from .images import save_error_images, save_png
 from .references import GroupReferences, Reference
-from .manifest import machine, now
+from .manifest import cpu_model, gpu_model, machine, now
 from .store import ResultsStore, write_json
 
 
@@ -32,6 +41,49 @@ class SweepSummary:
     skipped: int
     out_dir: Path
     failures: list[str] = field(default_factory=list)
+
+
+@dataclass
+class RunOutcome:
+    """What one run produced: its rows (one per reference, or one failed row) and its error."""
+
+    run: Run
+    rows: list[dict[str, Any]]
+    error: str | None = None  # None: the run succeeded
+
+
+@dataclass
+class GroupResult:
+    """What :func:`compute_group` returns: every run's outcome, in order, and the group's bookkeeping."""
+
+    group: tuple
+    outcomes: list[RunOutcome]
+    notes: dict[str, dict[str, str]] = field(default_factory=dict)  # scene -> ref -> what the reference shows
+    compiles: int = 0
+    kernels: int = 0
+
+
+@functools.cache
+def device_name(variant: str) -> str:
+    """The device a variant computes on here: the CPU model, or the GPU's name for CUDA."""
+    if variant.startswith("cuda"):
+        return gpu_model() or "CUDA GPU"
+    return cpu_model()
+
+
+def compute_group(cfg: Config | dict[str, Any], config_dir: str | Path, out_dir: str | Path, group: tuple,
+                  runs: list[Run]) -> GroupResult:
+    """All of one G-buffer group's work, in whatever process calls it (a Dask worker, say).
+
+    Builds the group's mesh, G-buffer, spans and references from ``cfg`` (a :class:`Config` or its
+    ``model_dump(mode="json")``), then shades, measures and times every run. Files go under
+    ``out_dir`` (images, and the ground-truth cache in ``out_dir/cache``), mesh files are read
+    relative to ``config_dir``; results are returned, not written. A failing run (or scene) is a
+    failed outcome, so this returns normally unless interrupted or the process dies.
+    """
+    cfg = cfg if isinstance(cfg, Config) else Config.model_validate(cfg)
+    sl.set_backend(cfg.backend)
+    return Sweep.for_worker(cfg, Path(config_dir), Path(out_dir)).compute_group(tuple(group), list(runs))
 
 
 def make_mesh(scene: SceneCfg, density: int | None, base: Path) -> sl.TriangleMesh:
@@ -91,16 +143,33 @@ class Sweep:
 
     def __init__(self, cfg: Config, raw: dict[str, Any], config_path: Path, out_dir: Path, *,
                  resume: bool = False, only: dict[str, str] | None = None) -> None:
-        self.cfg, self.raw, self.config_path, self.out_dir = cfg, raw, config_path, out_dir
+        self._init_compute(cfg, config_path.parent, out_dir)
+        self.raw, self.config_path = raw, config_path
         self.all_runs = expand(cfg)
         self.runs = select_runs(self.all_runs, only or {})
         self.resume = resume
         self.only = only or {}
+        self.executor_info: dict[str, Any] = {"kind": "local"}  # what computed the groups
+
+    def _init_compute(self, cfg: Config, config_dir: Path, out_dir: Path) -> None:
+        """The state computing groups needs (and nothing about the grid, the store or the manifest)."""
+        self.cfg, self.config_dir, self.out_dir = cfg, config_dir, out_dir
         self.counter = timing.KernelCounter()
         self.lights = make_lights(cfg)
         self.reference_notes: dict[str, dict[str, str]] = {}  # scene -> ref -> what the reference shows
 
-    def run(self, *, progress: bool = True) -> SweepSummary:
+    @classmethod
+    def for_worker(cls, cfg: Config, config_dir: Path, out_dir: Path) -> Sweep:
+        """A sweep that only computes groups (see :func:`compute_group`)."""
+        sweep = cls.__new__(cls)
+        sweep._init_compute(cfg, config_dir, out_dir)
+        return sweep
+
+    def run(self, *, progress: bool = True, executor: Any = None) -> SweepSummary:
+        """Compute every selected run not done yet, with ``executor`` (default: this process)."""
+        from .executors import LocalExecutor
+
+        executor = executor or LocalExecutor()
         out = self.out_dir
         out.mkdir(parents=True, exist_ok=True)
         results = out / "results.csv"
@@ -110,14 +179,29 @@ class Sweep:
         store.flush()  # a valid (maybe header-only) CSV exists from the start
         done = store.done()
         todo = [r for r in self.runs if r.key not in done]
+        self.executor_info = executor.describe()
         started = now()
         manifest = self._manifest(started, None, len(todo))
         write_json(out / "manifest.json", manifest)
         summary = SweepSummary(runs=len(self.runs), done=0, failed=0, skipped=len(self.runs) - len(todo), out_dir=out)
         bar = tqdm(total=len(todo), disable=not progress, unit="run", dynamic_ncols=True)
+        accepted: set[str] = set()
+
+        def accept(outcome: RunOutcome) -> None:
+            """Record one run's outcome, once: a group computed twice is written once."""
+            if outcome.run.key in accepted:
+                return
+            accepted.add(outcome.run.key)
+            store.append(outcome.rows)
+            if outcome.error is None:
+                summary.done += 1
+            else:
+                summary.failed += 1
+                summary.failures.append(f"{run_label(outcome.run)}: {outcome.error}")
+            bar.update(1)
+
         try:
-            for group, group_runs in groups(todo).items():
-                self._run_group(group, group_runs, store, summary, bar)
+            executor.run(self, groups(todo), accept=accept, bar=bar)
         finally:
             bar.close()
             write_json(out / "manifest.json", self._manifest(started, now(), len(todo), summary))
@@ -134,6 +218,7 @@ class Sweep:
             "runs_to_compute": todo,
             "only": self.only,
             "resume": self.resume,
+            "executor": self.executor_info,
             "runs_done": summary.done if summary else 0,
             "runs_failed": summary.failed if summary else 0,
             "references": self.reference_notes,
@@ -144,24 +229,44 @@ class Sweep:
             "machine": machine(),
         }
 
-    def _run_group(self, group: tuple, runs: list[Run], store: ResultsStore, summary: SweepSummary, bar: tqdm) -> None:
+    def compute_group(self, group: tuple, runs: list[Run], *, on_run: Callable[[RunOutcome], None] | None = None,
+                      on_status: Callable[[str], None] | None = None) -> GroupResult:
+        """Render ``group``'s G-buffer once, then shade, measure and time each of ``runs`` on it.
+
+        ``on_run`` is given each outcome as soon as it is known (the local executor writes it at
+        once); ``on_status`` what is being computed. A broken scene fails its runs, not the sweep.
+        """
+        status = on_status or (lambda text: None)
+        outcomes: list[RunOutcome] = []
+        compiles, kernels = self.counter.compiles, self.counter.kernels
         scene_name, density, width, height = group
+        machine_fields = {"host": socket.gethostname(), "device": device_name(sl.describe()["variant"])}
+
+        def finish(outcome: RunOutcome) -> None:
+            outcomes.append(outcome)
+            if on_run is not None:
+                on_run(outcome)
+
+        def result() -> GroupResult:
+            notes = {scene_name: dict(self.reference_notes[scene_name])} if scene_name in self.reference_notes else {}
+            return GroupResult(group, outcomes, notes, self.counter.compiles - compiles, self.counter.kernels - kernels)
+
         scene_cfg = next(s for s in self.cfg.scenes if s.name == scene_name)
-        bar.set_postfix_str(f"{scene_name} d={density} {width}x{height}: G-buffer")
+        status(f"{scene_name} d={density} {width}x{height}: G-buffer")
         try:
-            mesh = make_mesh(scene_cfg, density, self.config_path.parent)
-            truth_mesh = (make_truth_mesh(scene_cfg, self.config_path.parent)
+            mesh = make_mesh(scene_cfg, density, self.config_dir)
+            truth_mesh = (make_truth_mesh(scene_cfg, self.config_dir)
                           if any(r != "phong" for r in self.cfg.ref) else None)
             gb = sl.render_gbuffer(sl.Scene((mesh,), make_camera(self.cfg, width, height)))
             spans = sl.find_spans(gb)
         except Exception as exc:  # a broken scene fails its runs, not the sweep
             for run in runs:
-                self._record_failure(run, store, summary, bar, f"scene: {exc}")
-            return
+                finish(self.failure(run, f"scene: {exc}", machine_fields))
+            return result()
         context = {
             "triangles": gb.triangles, "covered_px": gb.covered,
             "mean_span_px": float(np.mean(spans.lengths())), "lights": len(self.lights),
-            "backend": sl.describe()["variant"],
+            "backend": sl.describe()["variant"], **machine_fields,
         }
         references = GroupReferences(
             mesh=mesh, camera=gb.camera, lights=self.lights, gb=gb,
@@ -170,15 +275,21 @@ class Sweep:
             torus_segments=self.cfg.ground_truth.torus_segments, cache_dir=self.out_dir / "cache",
             counter=self.counter, truth_mesh=truth_mesh)
         for run in runs:
-            bar.set_postfix_str(run_label(run))
+            status(run_label(run))
             try:
                 rows = self._run_one(run, gb, spans, references, context)
             except Exception as exc:
-                self._record_failure(run, store, summary, bar, f"{type(exc).__name__}: {exc}")
+                finish(self.failure(run, f"{type(exc).__name__}: {exc}", machine_fields))
                 continue
-            store.append(rows)
-            summary.done += 1
-            bar.update(1)
+            finish(RunOutcome(run, rows))
+        return result()
+
+    def absorb(self, result: GroupResult) -> None:
+        """Add a group computed elsewhere to this sweep's manifest bookkeeping."""
+        for scene, notes in result.notes.items():
+            self.reference_notes.setdefault(scene, {}).update(notes)
+        self.counter.compiles += result.compiles
+        self.counter.kernels += result.kernels
 
     def _material(self, n: float) -> sl.Material:
         m = self.cfg.material
@@ -244,14 +355,12 @@ class Sweep:
     def _run_fields(run: Run) -> dict:
         return dataclasses.asdict(run)
 
-    def _record_failure(self, run: Run, store: ResultsStore, summary: SweepSummary, bar: tqdm, message: str) -> None:
-        store.append([{
-            **self._run_fields(run), "ref": ",".join(self.cfg.ref), "status": "failed",
+    def failure(self, run: Run, message: str, extra: dict[str, Any] | None = None) -> RunOutcome:
+        """A failed run: one row with the error (retried by ``--resume``)."""
+        return RunOutcome(run, [{
+            **self._run_fields(run), **(extra or {}), "ref": ",".join(self.cfg.ref), "status": "failed",
             "error": message.replace("\n", " "), "run_id": run.key,
-        }])
-        summary.failed += 1
-        summary.failures.append(f"{run_label(run)}: {message}")
-        bar.update(1)
+        }], message)
 
 
 def run_label(run: Run) -> str:

@@ -1,0 +1,246 @@
+"""Where a sweep's G-buffer groups are computed: in this process, or on a Dask cluster.
+
+The unit of work is one group (scene, density, resolution) with all the runs that share its
+G-buffer and references: :func:`experiments.runner.compute_group`. Both executors call it and
+hand each run's outcome to the driver (:meth:`experiments.runner.Sweep.run`), which alone
+writes ``results.csv`` and ``manifest.json``, so rows, resume and reports do not depend on the
+executor.
+
+:class:`DaskExecutor` imports Dask only when it starts; the default, :class:`LocalExecutor`,
+never does. On a cluster:
+
+- a group that measures time asks for the whole ``timing`` resource of its worker and a
+  quality-only group for a sixteenth of it, so a timed group runs alone on its worker, and
+  quality-only groups may share one (workers need ``--resources timing=1``; with
+  ``--nthreads 1``, as in the local cluster, every group runs alone);
+- a worker that dies mid-task has its group rerun elsewhere by the scheduler; a group whose
+  task raises is retried ``retries`` times; one that still fails (or kills
+  ``distributed.scheduler.allowed-failures`` workers) has its runs recorded as failed;
+- images and the ground-truth cache are written by the workers under the output folder
+  (resolved to an absolute path): on a remote cluster that folder should be shared (NFS, ...),
+  otherwise images land on the workers' disks and each worker keeps its own cache.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import os
+import re
+import signal
+import threading
+import uuid
+from collections.abc import Callable, Iterator
+from typing import Any
+
+#: The worker resource a timed group takes whole (and a quality-only group a share of).
+TIMING_RESOURCE = "timing"
+QUALITY_SHARE = 1 / 16
+#: Seconds to wait for a scheduler to answer (and for it to have a worker).
+CONNECT_TIMEOUT = 10.0
+#: Times a group whose task raised is tried again before its runs are recorded as failed.
+DEFAULT_RETRIES = 2
+
+_SCHEDULER = re.compile(r"^tcp://(?P<host>\[[0-9A-Fa-f:.]+\]|[A-Za-z0-9](?:[A-Za-z0-9_.-]*[A-Za-z0-9])?)"
+                        r":(?P<port>[0-9]{1,5})$")
+
+
+class ExecutorError(Exception):
+    """The executor cannot start (bad address, no scheduler, no suitable worker): exit status 2."""
+
+
+def check_scheduler(address: str) -> str:
+    """``address`` if it looks like ``tcp://HOST:PORT``; else :class:`ExecutorError`."""
+    match = _SCHEDULER.match(address.strip())
+    if not match or not 0 < int(match["port"]) < 65536:
+        raise ExecutorError(f"--scheduler {address!r}: expected tcp://HOST:PORT (a Dask scheduler, "
+                            "e.g. tcp://10.0.0.5:8786), with PORT 1..65535")
+    return address.strip()
+
+
+def default_workers() -> int:
+    """Worker processes of a local cluster: half the cores (Dr.Jit uses several threads each)."""
+    return max(1, (os.cpu_count() or 2) // 2)
+
+
+@contextlib.contextmanager
+def _workers_ignore_ctrl_c() -> Iterator[None]:
+    """Worker processes started inside inherit an ignored SIGINT: Ctrl-C reaches the terminal's
+    whole process group, and the driver alone should handle it (it closes the cluster)."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    previous = signal.signal(signal.SIGINT, signal.SIG_IGN)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGINT, previous)
+
+
+class LocalExecutor:
+    """Every group in this process, one after the other; each run's rows are written as it ends."""
+
+    def start(self) -> None:
+        pass
+
+    def close(self) -> None:
+        pass
+
+    def describe(self) -> dict[str, Any]:
+        return {"kind": "local"}
+
+    def run(self, sweep, todo: dict[tuple, list], *, accept: Callable, bar) -> None:
+        for group, runs in todo.items():
+            sweep.compute_group(group, runs, on_run=accept, on_status=bar.set_postfix_str)
+
+
+class DaskExecutor:
+    """Groups as tasks on a Dask cluster: the scheduler at ``scheduler``, or a local cluster of
+    ``workers`` processes (one thread each) on this machine when ``scheduler`` is None.
+
+    ``client`` uses a connected ``distributed.Client`` as it is (left open by :meth:`close`);
+    ``task`` replaces :func:`~experiments.runner.compute_group` (tests).
+    """
+
+    def __init__(self, scheduler: str | None = None, *, workers: int | None = None, retries: int = DEFAULT_RETRIES,
+                 connect_timeout: float | None = None, client: Any = None, task: Callable | None = None) -> None:
+        if scheduler is not None and workers is not None:
+            raise ExecutorError("--workers is for the local cluster; a --scheduler's cluster has its own workers")
+        if workers is not None and workers < 1:
+            raise ExecutorError(f"--workers {workers}: need at least 1")
+        self.scheduler = check_scheduler(scheduler) if scheduler is not None else None
+        self.workers = workers or default_workers()
+        self.retries = retries
+        self.connect_timeout = CONNECT_TIMEOUT if connect_timeout is None else connect_timeout
+        self.client = client
+        self._own_client = client is None
+        self._cluster = None
+        self.task = task
+
+    # --- connection ---------------------------------------------------------------------
+
+    def start(self) -> None:
+        """Connect to the scheduler (or start the local cluster) and check its workers."""
+        if self.client is not None:
+            return
+        try:
+            import distributed
+        except ImportError as exc:
+            raise ExecutorError("--executor dask needs Dask's distributed scheduler: "
+                                "pip install 'shadelab[dask]'") from exc
+        if self.scheduler is None:
+            try:
+                with _workers_ignore_ctrl_c():
+                    self._cluster = distributed.LocalCluster(
+                        n_workers=self.workers, threads_per_worker=1, processes=True,
+                        resources={TIMING_RESOURCE: 1}, dashboard_address=":0")
+                self.client = distributed.Client(self._cluster)
+            except Exception as exc:
+                self.close()
+                raise ExecutorError(f"could not start a local Dask cluster: {type(exc).__name__}: {exc}") from exc
+            return
+        where = f"--scheduler {self.scheduler}"
+        try:
+            self.client = distributed.Client(self.scheduler, timeout=self.connect_timeout)
+        except Exception as exc:  # OSError / TimeoutError: refused, unknown host, not answering
+            raise ExecutorError(f"{where}: no Dask scheduler answered within {self.connect_timeout:g} s "
+                                f"({type(exc).__name__}: {exc})") from exc
+        try:
+            self.client.wait_for_workers(1, timeout=self.connect_timeout)
+        except Exception as exc:
+            self.close()
+            raise ExecutorError(f"{where}: the scheduler has no workers (waited {self.connect_timeout:g} s)") from exc
+        if not any(TIMING_RESOURCE in w.get("resources", {}) for w in self._workers().values()):
+            self.close()
+            raise ExecutorError(f"{where}: no worker offers the {TIMING_RESOURCE!r} resource; start workers with "
+                                f"`dask worker {self.scheduler} --nthreads 1 --resources {TIMING_RESOURCE}=1`")
+
+    def close(self) -> None:
+        if self._own_client and self.client is not None:
+            self.client.close()
+            self.client = None
+        if self._cluster is not None:
+            self._cluster.close()
+            self._cluster = None
+
+    def __enter__(self) -> DaskExecutor:
+        self.start()
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    def _workers(self) -> dict[str, dict[str, Any]]:
+        try:
+            info = self.client.scheduler_info(n_workers=-1)
+        except TypeError:  # distributed < 2025.4 always lists every worker
+            info = self.client.scheduler_info()
+        return info.get("workers", {})
+
+    def describe(self) -> dict[str, Any]:
+        workers = self._workers() if self.client is not None else {}
+        return {
+            "kind": "dask",
+            "scheduler": self.scheduler or "local cluster",
+            "retries": self.retries,
+            "workers": {addr: {"host": w.get("host"), "nthreads": w.get("nthreads"), "resources": w.get("resources")}
+                        for addr, w in sorted(workers.items())},
+        }
+
+    # --- the sweep ----------------------------------------------------------------------
+
+    def run(self, sweep, todo: dict[tuple, list], *, accept: Callable, bar) -> None:
+        """Submit every group, then hand each finished group's outcomes to ``accept``."""
+        from distributed import as_completed
+
+        from .runner import compute_group
+
+        if self.client is None:
+            self.start()
+        task = self.task or compute_group
+        cfg = sweep.cfg.model_dump(mode="json")
+        config_dir, out_dir = str(sweep.config_dir.resolve()), str(sweep.out_dir.resolve())
+        resources = {TIMING_RESOURCE: 1 if sweep.cfg.timing.enabled else QUALITY_SHARE}
+        futures = {}
+        for group, runs in todo.items():
+            scene, density, width, height = group
+            key = f"shadelab_group-{scene}-d{density}-{width}x{height}-{uuid.uuid4().hex[:12]}"
+            future = self.client.submit(task, cfg, config_dir, out_dir, group, runs, key=key, pure=False,
+                                        retries=self.retries, resources=resources)
+            futures[future] = (group, runs)
+        total = len(futures)
+        bar.set_postfix_str(f"0/{total} groups, {len(self._workers())} workers")
+        try:
+            for finished, future in enumerate(as_completed(futures), 1):
+                group, runs = futures.pop(future)
+                try:
+                    result = future.result()
+                except Exception as exc:  # KilledWorker, or the task raised on every try
+                    message = f"worker: {type(exc).__name__}: {exc}"
+                    for run in runs:
+                        accept(sweep.failure(run, message))
+                else:
+                    sweep.absorb(result)
+                    for outcome in result.outcomes:
+                        accept(outcome)
+                finally:
+                    future.release()  # a result held only here is not recomputed when its worker goes
+                bar.set_postfix_str(f"{finished}/{total} groups, last {group[0]} d={group[1]} {group[2]}x{group[3]}")
+        finally:
+            for future in futures:  # interrupted: what is left is not needed any more
+                future.cancel()
+
+
+def make_executor(kind: str, scheduler: str | None = None, workers: int | None = None) -> LocalExecutor | DaskExecutor:
+    """The executor ``shadelab run --executor KIND`` names (arguments checked, nothing started)."""
+    if kind == "local":
+        if scheduler is not None or workers is not None:
+            option = "--scheduler" if scheduler is not None else "--workers"
+            raise ExecutorError(f"{option} needs --executor dask")
+        return LocalExecutor()
+    if kind == "dask":
+        return DaskExecutor(scheduler, workers=workers)
+    raise ExecutorError(f"--executor {kind!r}: expected local or dask")
+
+
+__all__ = ["CONNECT_TIMEOUT", "DaskExecutor", "ExecutorError", "LocalExecutor", "QUALITY_SHARE", "TIMING_RESOURCE",
+           "check_scheduler", "default_workers", "make_executor"]
