@@ -141,6 +141,14 @@ def replace_between_markers(path: Path, marker: str, text: str) -> None:
     path.write_text(head + start + "\n" + text + rest[rest.index(end):])
 
 
+def cmd_embed(args: argparse.Namespace) -> int:
+    source = Path(args.source)
+    if not source.is_file():
+        raise UsageError(f"{source}: file does not exist")
+    replace_between_markers(Path(args.into), args.marker, source.read_text())
+    return EXIT_OK
+
+
 def cmd_plot(args: argparse.Namespace) -> int:
     from .plots import KINDS, write_plots
     from .tables import load_results
@@ -183,6 +191,12 @@ def build_parser() -> argparse.ArgumentParser:
     table.add_argument("--marker", default="table", help="marker name for --into (default: table)")
     table.add_argument("--columns", help="comma-separated value columns to show (default: errors and speed)")
     table.set_defaults(func=cmd_table)
+
+    embed = sub.add_parser("embed", help="copy a generated file between markers of another (e.g. the README)")
+    embed.add_argument("source", help="generated text, e.g. results/paper/readme_section.md")
+    embed.add_argument("--into", required=True, help="file with <!-- MARKER:start --> and <!-- MARKER:end -->")
+    embed.add_argument("--marker", required=True, help="marker name")
+    embed.set_defaults(func=cmd_embed)
 
     plot = sub.add_parser("plot", help="plots from an existing results.csv (renders nothing)")
     plot.add_argument("results", help="results.csv of a sweep")
