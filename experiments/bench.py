@@ -699,7 +699,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
 
 
 def make_plan(args: argparse.Namespace) -> Plan:
-    from .cli import UsageError
+    from .exits import UsageError
 
     plan = QUICK if args.quick else FULL
     if args.sections:
@@ -727,7 +727,7 @@ def make_plan(args: argparse.Namespace) -> Plan:
 
 
 def cmd_bench(args: argparse.Namespace) -> int:
-    from .cli import EXIT_INTERRUPTED, EXIT_OK, EXIT_USAGE
+    from .exits import EXIT_INTERRUPTED, EXIT_OK, EXIT_USAGE
 
     plan = make_plan(args)
     import shadelib as sl

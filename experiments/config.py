@@ -47,6 +47,8 @@ Approx = Literal["exact", "linear", "quadratic"] | list[float]
 Reference = Literal["phong", "ground_truth", "ground_truth_aa"]
 SWEEP_AXES = ("density", "resolution", "method", "component", "n", "k", "approx", "end", "tau", "k_max",
               "max_angle", "max_depth")
+#: The fields of one run (experiments.grid.Run), which image selectors may name.
+RUN_FIELDS = ("scene", "shape", "width", "height", *(a for a in SWEEP_AXES if a != "resolution"))
 
 
 class ConfigError(ValueError):
@@ -298,13 +300,10 @@ def _semantic_problems(cfg: Config, base: Path) -> list[tuple[str, str]]:
         if isinstance(approx, list) and not 1 <= len(approx) <= 8:
             problems.append((f"sweep.approx[{j}]", "a custom approximation needs 1 to 8 coefficients "
                              "(ascending powers of z)"))
-    from .grid import Run
-
-    run_fields = tuple(Run.__dataclass_fields__)
     for j, selector in enumerate(cfg.images.select):
         for key in selector:
-            if key not in run_fields:
-                problems.append((f"images.select[{j}].{key}", f"unknown run field; allowed: {', '.join(run_fields)}"))
+            if key not in RUN_FIELDS:
+                problems.append((f"images.select[{j}].{key}", f"unknown run field; allowed: {', '.join(RUN_FIELDS)}"))
     if "clamp" in cfg.sweep.end and cfg.sweep.method == ["dichotomy"]:
         problems.append(("sweep.end", "end 'clamp' does not apply to dichotomy (allowed: extrapolate)"))
     seen: set[str] = set()

@@ -6,7 +6,7 @@ hand each run's outcome to the driver (:meth:`experiments.runner.Sweep.run`), wh
 writes ``results.csv`` and ``manifest.json``, so rows, resume and reports do not depend on the
 executor.
 
-:class:`DaskExecutor` imports Dask only when it starts; the default, :class:`LocalExecutor`,
+:class:`DaskExecutor` imports Dask only when it starts; the default, :class:`~experiments.runner.LocalExecutor`,
 never does. On a cluster:
 
 - a group that measures time asks for the whole ``timing`` resource of its worker and a
@@ -31,6 +31,8 @@ import threading
 import uuid
 from collections.abc import Callable, Iterator
 from typing import Any
+
+from .runner import LocalExecutor, compute_group
 
 #: The worker resource a timed group takes whole (and a quality-only group a share of).
 TIMING_RESOURCE = "timing"
@@ -74,23 +76,6 @@ def _workers_ignore_ctrl_c() -> Iterator[None]:
         yield
     finally:
         signal.signal(signal.SIGINT, previous)
-
-
-class LocalExecutor:
-    """Every group in this process, one after the other; each run's rows are written as it ends."""
-
-    def start(self) -> None:
-        pass
-
-    def close(self) -> None:
-        pass
-
-    def describe(self) -> dict[str, Any]:
-        return {"kind": "local"}
-
-    def run(self, sweep, todo: dict[tuple, list], *, accept: Callable, bar) -> None:
-        for group, runs in todo.items():
-            sweep.compute_group(group, runs, on_run=accept, on_status=bar.set_postfix_str)
 
 
 class DaskExecutor:
@@ -192,7 +177,6 @@ class DaskExecutor:
         """Submit every group, then hand each finished group's outcomes to ``accept``."""
         from distributed import as_completed
 
-        from .runner import compute_group
 
         if self.client is None:
             self.start()

@@ -167,8 +167,6 @@ class Sweep:
 
     def run(self, *, progress: bool = True, executor: Any = None) -> SweepSummary:
         """Compute every selected run not done yet, with ``executor`` (default: this process)."""
-        from .executors import LocalExecutor
-
         executor = executor or LocalExecutor()
         out = self.out_dir
         out.mkdir(parents=True, exist_ok=True)
@@ -373,3 +371,19 @@ def run_label(run: Run) -> str:
 def run_file_stem(run: Run) -> str:
     return run_label(run).replace(" ", "_").replace("=", "").replace(".", "p")
 
+
+class LocalExecutor:
+    """Every group in this process, one after the other; each run's rows are written as it ends."""
+
+    def start(self) -> None:
+        pass
+
+    def close(self) -> None:
+        pass
+
+    def describe(self) -> dict[str, Any]:
+        return {"kind": "local"}
+
+    def run(self, sweep, todo: dict[tuple, list], *, accept: Callable, bar) -> None:
+        for group, runs in todo.items():
+            sweep.compute_group(group, runs, on_run=accept, on_status=bar.set_postfix_str)

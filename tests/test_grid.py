@@ -222,3 +222,9 @@ def test_image_selector_matching(mixed: list[Run]) -> None:
     assert matches(seg, {"k": 2})
     assert not matches(seg, {"method": "phong"})
     assert matches(seg, {})
+
+
+def test_run_fields_match_the_config_schema() -> None:
+    from experiments.config import RUN_FIELDS
+
+    assert set(RUN_FIELDS) == set(Run.__dataclass_fields__)

@@ -1,0 +1,7 @@
+"""Exit statuses of the ``shadelab`` command, and the error that means "bad arguments"."""
+
+EXIT_OK, EXIT_FAILED, EXIT_USAGE, EXIT_INTERRUPTED = 0, 1, 2, 130
+
+
+class UsageError(Exception):
+    """Bad arguments: reported on stderr with exit status 2."""
