@@ -85,8 +85,6 @@ class SegmentLayout:
         end_is_tail: Whether each end point is a tail (for tests and statistics).
         inv_length: Per end point, ``1 / length`` of the segment it is the left end of
             (``2^-k`` except for clamped last segments; a scalar when all are ``2^-k``).
-        covered_ends: End points at covered pixels (read from the G-buffer).
-        extrapolated_ends: Tails beyond their span (``end="extrapolate"`` only).
         pixel_code: Per pixel ``(e << k) | v``: the segment's left end point ``e`` and the
             pixel's offset ``v`` in it; :data:`NO_SEGMENT` for uncovered pixels.
         segments: Number of segments.
@@ -105,8 +103,6 @@ class SegmentLayout:
     end_y: mi.UInt32
     end_is_tail: mi.Bool
     inv_length: mi.Float
-    covered_ends: mi.UInt32
-    extrapolated_ends: mi.UInt32
     pixel_code: mi.UInt32
     segments: int
     end_n: mi.Vector3f
@@ -178,8 +174,7 @@ def _build_layout(gb: GBuffer, spans: Spans, k: int, end: str) -> SegmentLayout:
 
     layout = SegmentLayout(
         k=k, end=end, end_prim=end_prim, end_x=end_x, end_y=end_y, end_is_tail=is_tail,
-        inv_length=inv_length, covered_ends=dr.compress(~extrapolated),
-        extrapolated_ends=dr.compress(extrapolated), pixel_code=dr.select(covered, (seg_end << k) | v, NO_SEGMENT),
+        inv_length=inv_length, pixel_code=dr.select(covered, (seg_end << k) | v, NO_SEGMENT),
         segments=dr.width(segs), end_n=mi.Vector3f(end_n), end_p=mi.Point3f(end_p), end_v=mi.Vector3f(end_v),
         seg_end=segs, seg_pixel=dr.gather(mi.UInt32, px, segs), seg_pixels=dr.gather(mi.UInt32, owned, segs),
     )
