@@ -98,6 +98,8 @@ class MaterialCfg(_Strict):
     ks: Colour = 0.3
     n: float = Field(20.0, gt=0)
     ka: Colour = 0.0
+    model: Literal["blinn_phong", "ggx"] = Field("blinn_phong", description="specular lobe")
+    roughness: float = Field(0.3, gt=0, le=1, description="GGX roughness alpha")
 
 
 class SweepCfg(_Strict):

@@ -291,7 +291,7 @@ class Sweep:
 
     def _material(self, n: float) -> sl.Material:
         m = self.cfg.material
-        return sl.Material(kd=m.kd, ks=m.ks, n=n, ka=m.ka)
+        return sl.Material(kd=m.kd, ks=m.ks, n=n, ka=m.ka, model=m.model, roughness=m.roughness)
 
     def _shader(self, gb, spans, method: str, n: float, component: str, params: dict) -> Callable:
         material = self._material(n)

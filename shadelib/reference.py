@@ -29,7 +29,7 @@ import numpy as np
 
 from .gbuffer import make_sensor, mitsuba_mesh, pixel_rays
 from .scene import Camera, Light, Material, PointLight, TriangleMesh, torus
-from .shading import check_component, shade
+from .shading import check_component, ggx_specular, shade
 
 #: Ring segments of the dense torus that stands in for the smooth one (tube: half that).
 TORUS_SEGMENTS = 1024
@@ -37,10 +37,11 @@ BSDF_NAME = "shadelab_blinnphong"
 
 
 class BlinnPhongBSDF(mi.BSDF):
-    """Lambert + Blinn-Phong: ``f · cos θ_o = k_d cos θ_o + k_s [cos θ_o > 0] max(N·H, 0)^n``.
+    """Lambert + Blinn-Phong: ``f · cos θ_o = k_d cos θ_o + k_s [cos θ_o > 0] max(N·H, 0)^n``
+    (or the GGX lobe of :func:`shadelib.shading.ggx_specular` with ``model = "ggx"``).
 
     Properties: ``kd``, ``ks`` (RGB), ``n`` (float), ``component`` (``diffuse``,
-    ``specular`` or ``both``). Sampling is cosine-weighted; the ground truth uses light
+    ``specular`` or ``both``), ``model`` (``blinn_phong`` or ``ggx``), ``roughness``. Sampling is cosine-weighted; the ground truth uses light
     sampling only.
     """
 
@@ -50,6 +51,8 @@ class BlinnPhongBSDF(mi.BSDF):
         self.ks = mi.Color3f(props["ks"])
         self.n = mi.Float(props["n"])
         self.component = check_component(props["component"])
+        self.model = props.get("model", "blinn_phong")
+        self.alpha = mi.Float(props.get("roughness", 0.3))
         flags = mi.BSDFFlags.DiffuseReflection | mi.BSDFFlags.GlossyReflection | mi.BSDFFlags.FrontSide
         self.m_components = [flags]
         self.m_flags = flags
@@ -62,8 +65,12 @@ class BlinnPhongBSDF(mi.BSDF):
         if self.component != "specular":
             value += self.kd * cos_o
         if self.component != "diffuse":
-            n_dot_h = mi.Frame3f.cos_theta(dr.normalize(si.wi + wo))
-            value += self.ks * dr.power(dr.maximum(n_dot_h, 0.0), self.n)
+            h = dr.normalize(si.wi + wo)
+            n_dot_h = mi.Frame3f.cos_theta(h)
+            if self.model == "ggx":
+                value += ggx_specular(cos_o, n_dot_h, dr.dot(si.wi, h), mi.Frame3f.cos_theta(si.wi), self.ks, self.alpha)
+            else:
+                value += self.ks * dr.power(dr.maximum(n_dot_h, 0.0), self.n)
         return dr.select(lit, value, 0.0)
 
     def pdf(self, ctx: mi.BSDFContext, si: mi.SurfaceInteraction3f, wo: mi.Vector3f,
@@ -164,7 +171,8 @@ def render_ground_truth(mesh: TriangleMesh, camera: Camera, lights: tuple[Light,
         raise ValueError("lights must name at least one light")
     surface, description = smooth_surface(mesh, torus_segments=torus_segments, truth_mesh=truth_mesh)
     bsdf = {"type": BSDF_NAME, "kd": mi.ScalarColor3f(*material.kd), "ks": mi.ScalarColor3f(*material.ks),
-            "n": float(material.n), "component": component}
+            "n": float(material.n), "component": component, "model": material.model,
+            "roughness": float(material.roughness)}
     sensor = make_sensor(camera, spp=spp, seed=seed)
     integrator = mi.load_dict({"type": "direct", "emitter_samples": 1, "bsdf_samples": 0})
     image = np.zeros((camera.height, camera.width, 3), dtype=np.float64)

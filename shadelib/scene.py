@@ -277,21 +277,35 @@ class PointLight:
 Light = DirectionalLight | PointLight
 
 
+#: Specular lobes a material can have.
+MATERIAL_MODELS = ("blinn_phong", "ggx")
+
+
 @dataclass(frozen=True)
 class Material:
-    """Lambert + Blinn-Phong material: ``k_d``, ``k_s`` (RGB allowed), exponent ``n``,
-    and an optional constant ambient term ``k_a``."""
+    """Lambert diffuse ``k_d``, a specular lobe, and an optional constant ambient ``k_a``.
+
+    The specular lobe (``model``) is the paper's Blinn-Phong (``k_s``, exponent ``n``) or,
+    as a physically based and more expensive exact shading function, GGX/Cook-Torrance
+    (Fresnel ``F_0 = k_s``, ``roughness`` α); see :mod:`shadelib.shading`.
+    """
 
     kd: float | RGB = 0.7
     ks: float | RGB = 0.3
     n: float = 20.0
     ka: float | RGB = 0.0
+    model: str = "blinn_phong"
+    roughness: float = 0.3
 
     def __post_init__(self) -> None:
         for name in ("kd", "ks", "ka"):
             object.__setattr__(self, name, _rgb(getattr(self, name), f"material {name}"))
         if not (isinstance(self.n, (int, float)) and math.isfinite(self.n) and self.n > 0):
             raise ValueError(f"specular exponent n must be a number > 0, got {self.n!r}")
+        if self.model not in MATERIAL_MODELS:
+            raise ValueError(f"material model {self.model!r} is unknown; allowed: {', '.join(MATERIAL_MODELS)}")
+        if not (isinstance(self.roughness, (int, float)) and 0 < self.roughness <= 1):
+            raise ValueError(f"material roughness must be a number in (0, 1], got {self.roughness!r}")
 
 
 @dataclass(frozen=True)

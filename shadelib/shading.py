@@ -5,6 +5,9 @@ For one light of irradiance E at the surface, with unit normal **N**, unit light
 
     I = k_a + Σ_lights E · ( k_d · max(N·L, 0) + k_s · [N·L > 0] · max(N·H, 0)^n )
 
+(the paper's model; a material may swap the Blinn-Phong lobe for GGX/Cook-Torrance,
+:func:`ggx_specular`, as a physically based, more expensive exact shading function)
+
 E is the light's intensity for a directional light and ``intensity / d²`` for a point
 light at distance d. The specular term is dropped where the light is below the surface
 (``N·L ≤ 0``), as a physically based renderer does. The model is split in two so that
@@ -27,11 +30,14 @@ COMPONENTS = ("diffuse", "specular", "both")
 
 @dataclass
 class LightTerms:
-    """Per-light geometric scalars at a set of points: irradiance E, ``N·L`` and ``N·H``."""
+    """Per-light geometric scalars at a set of points: irradiance E, ``N·L`` and ``N·H``
+    (and, for the GGX lobe, ``V·H`` per light and ``N·V``)."""
 
     irradiance: list[mi.Color3f]
     n_dot_l: list[mi.Float]
     n_dot_h: list[mi.Float]
+    v_dot_h: list[mi.Float] | None = None
+    n_dot_v: mi.Float | None = None
 
 
 def check_component(component: str) -> str:
@@ -49,29 +55,60 @@ def irradiance(p: mi.Point3f, light: Light) -> mi.Color3f:
 
 
 def light_terms(n: mi.Vector3f, p: mi.Point3f, v: mi.Vector3f, lights: tuple[Light, ...]) -> LightTerms:
-    """``E``, ``N·L`` and ``N·H`` of every light at points ``p`` with unit normals ``n``."""
-    terms = LightTerms([], [], [])
+    """``E``, ``N·L``, ``N·H`` and ``V·H`` of every light at points ``p`` with unit normals ``n``.
+
+    (Dr.Jit compiles only what the outputs use, so the Blinn-Phong lobe pays nothing for
+    the GGX-only terms.)
+    """
+    terms = LightTerms([], [], [], [], dr.dot(n, v))
     for light in lights:
         l = light_vector(p, light)
+        h = dr.normalize(l + v)
         terms.irradiance.append(irradiance(p, light))
         terms.n_dot_l.append(dr.dot(n, l))
-        terms.n_dot_h.append(dr.dot(n, dr.normalize(l + v)))
+        terms.n_dot_h.append(dr.dot(n, h))
+        terms.v_dot_h.append(dr.dot(v, h))
     return terms
 
 
+def ggx_specular(n_dot_l: mi.Float, n_dot_h: mi.Float, v_dot_h: mi.Float, n_dot_v: mi.Float,
+                 f0: mi.Color3f, alpha: mi.Float) -> mi.Color3f:
+    """Cook-Torrance with GGX, ``f_s · N·L = D F G / (4 N·V)``:
+
+    ``D = α² / (π ((N·H)²(α² − 1) + 1)²)``, ``F = F_0 + (1 − F_0)(1 − V·H)^5`` (Schlick),
+    ``G = G_1(N·L) G_1(N·V)``, ``G_1(x) = 2x / (x + sqrt(α² + (1 − α²) x²))`` (Smith).
+    """
+    a2 = alpha * alpha
+    nl, nh, nv = dr.maximum(n_dot_l, 0.0), dr.maximum(n_dot_h, 0.0), dr.maximum(n_dot_v, 1e-4)
+    d = a2 * dr.rcp(dr.pi * dr.square(dr.fma(nh * nh, a2 - 1.0, 1.0)))
+
+    def g1(x):
+        return 2.0 * x * dr.rcp(x + dr.sqrt(dr.fma(1.0 - a2, x * x, a2)))
+
+    fresnel = dr.fma(1.0 - f0, dr.power(dr.maximum(1.0 - v_dot_h, 0.0), 5.0), f0)
+    return fresnel * (d * g1(nl) * g1(nv) * dr.rcp(4.0 * nv))
+
+
 def apply_material(terms: LightTerms, material: Material, component: str) -> mi.Color3f:
-    """The colour ``k_a + Σ E (k_d max(N·L,0) + k_s [N·L>0] max(N·H,0)^n)``."""
+    """The colour ``k_a + Σ E (k_d max(N·L,0) + [N·L>0] specular)``, the specular lobe
+    ``k_s max(N·H,0)^n`` (Blinn-Phong) or :func:`ggx_specular` (``material.model``)."""
     # Opaque scalars: a sweep over n, k_d or k_s reuses one compiled kernel.
     colour = dr.opaque(mi.Color3f, material.ka)
     kd = dr.opaque(mi.Color3f, material.kd)
     ks = dr.opaque(mi.Color3f, material.ks)
     exponent = dr.opaque(mi.Float, material.n)
-    for e, nl, nh in zip(terms.irradiance, terms.n_dot_l, terms.n_dot_h):
+    alpha = dr.opaque(mi.Float, material.roughness)
+    ggx = material.model == "ggx"
+    if ggx and terms.v_dot_h is None:
+        raise ValueError("material model 'ggx' needs V·H and N·V, which these light terms do not carry")
+    for i, (e, nl, nh) in enumerate(zip(terms.irradiance, terms.n_dot_l, terms.n_dot_h)):
         term = mi.Color3f(0.0)
         if component != "specular":
             term += kd * dr.maximum(nl, 0.0)
         if component != "diffuse":
-            term += ks * dr.select(nl > 0.0, dr.power(dr.maximum(nh, 0.0), exponent), 0.0)
+            lobe = (ggx_specular(nl, nh, terms.v_dot_h[i], terms.n_dot_v, ks, alpha) if ggx
+                    else ks * dr.power(dr.maximum(nh, 0.0), exponent))
+            term += dr.select(nl > 0.0, lobe, 0.0)
         colour = dr.fma(e, term, colour)
     return colour
 

@@ -50,11 +50,13 @@ def test_bsdf_eval_is_the_shading_model() -> None:
 
 
 @pytest.mark.parametrize("component", ["diffuse", "specular", "both"])
-def test_phong_on_the_smooth_sphere_equals_mitsuba(component: str) -> None:
+@pytest.mark.parametrize("lobe", ["blinn_phong", "ggx"])
+def test_phong_on_the_smooth_sphere_equals_mitsuba(component: str, lobe: str) -> None:
     """Same model, units and conventions in both worlds: to 1e-4 relative on interior pixels."""
     mesh = sl.uv_sphere(16)
-    truth = reference.render_ground_truth(mesh, CAMERA, LIGHTS, MATERIAL, component)
-    model = reference.phong_on_smooth_surface(mesh, CAMERA, LIGHTS, MATERIAL, component)
+    material = MATERIAL if lobe == "blinn_phong" else sl.Material(kd=0.6, ks=0.05, model="ggx", roughness=0.3)
+    truth = reference.render_ground_truth(mesh, CAMERA, LIGHTS, material, component)
+    model = reference.phong_on_smooth_surface(mesh, CAMERA, LIGHTS, material, component)
     inside = interior_of(truth.valid, truth.image)
     assert inside.sum() > 2000
     assert max_rel(model, truth.image, inside) < 1e-4

@@ -136,6 +136,9 @@ def _choose(gb: GBuffer, spans: Spans, tau: float, n: float, component: str, k_m
 def adaptive(gb: GBuffer, spans: Spans, *, lights: tuple[Light, ...], material: Material, component: str,
              tau: float = 0.01, k_max: int = 4) -> ShadingResult:
     """Segments of up to 2^k_max pixels, halved until the paper's error bound is under τ."""
+    if material.model != "blinn_phong":
+        raise ValueError(f"material model {material.model!r} does not apply to adaptive: its bound is the "
+                         "paper's, for the Blinn-Phong lobe; allowed: blinn_phong")
     layout = adaptive_layout(gb, spans, tau=check_tau(tau), n=material.n, component=component,
                              k_max=check_k(k_max, gb.width))
     e = layout.end_px

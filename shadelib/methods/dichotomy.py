@@ -107,6 +107,9 @@ def dichotomy(gb: GBuffer, spans: Spans, *, lights: tuple[Light, ...], material:
     """
     k = check_k(k, gb.width)
     approx = check_approx(approx)
+    if material.model != "blinn_phong":
+        raise ValueError(f"material model {material.model!r} does not apply to dichotomy: the bisection carries "
+                         "N·L and N·H only; allowed: blinn_phong")
     if check_end(end) != "extrapolate":
         raise ValueError("end 'clamp' does not apply to dichotomy: bisection needs segments of exactly 2^k "
                          "pixels; allowed: extrapolate")
