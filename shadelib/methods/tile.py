@@ -29,6 +29,7 @@ from ..shading import shade
 from ..spans import Spans
 from .layout import check_k
 from .registry import ShadingResult, register_method
+from .segment import is_grey
 
 
 @dataclass
@@ -41,10 +42,11 @@ class TileLayout:
         pixel_tile: Tile of every pixel.
         pixel_smooth: Whether the pixel's tile is smooth (False for uncovered pixels).
         exact_pixels: Covered pixels of tiles that are not smooth.
-        corners: Flat pixel index of every corner of a smooth tile, as a grid of
-            ``(tiles_x + 1)`` columns (unused grid entries point at pixel 0).
-        corner_used: Which corner grid entries belong to a smooth tile.
-        centres: Per tile, the flat index of its centre pixel.
+        exact_attributes: N, p, V of ``exact_pixels``.
+        corner_slots, corner_attributes: The corners of smooth tiles: their entries in the
+            grid of ``(tiles_x + 1)`` columns of corners, and their N, p, V.
+        centre_slots, centre_attributes: The smooth tiles, and N, p, V at their centres.
+        tile_smooth: Whether each tile is smooth.
     """
 
     size: int
@@ -52,9 +54,11 @@ class TileLayout:
     pixel_tile: mi.UInt32
     pixel_smooth: mi.Bool
     exact_pixels: mi.UInt32
-    corners: mi.UInt32
-    corner_used: mi.Bool
-    centres: mi.UInt32
+    exact_attributes: tuple
+    corner_slots: mi.UInt32
+    corner_attributes: tuple
+    centre_slots: mi.UInt32
+    centre_attributes: tuple
     tile_smooth: mi.Bool
 
 
@@ -97,66 +101,79 @@ def _build(gb: GBuffer, k: int, max_angle: float, max_depth: float) -> TileLayou
     pixel_tile = (y // s) * tiles_x + x // s
     pixel_smooth = gb.valid & dr.gather(mi.Bool, tile_smooth, pixel_tile)
     corner_x, corner_y = tiles_x + 1, tiles_y + 1
-    c = dr.arange(mi.UInt32, corner_x * corner_y)
-    cx, cy = c % corner_x, c // corner_x
     corner_used = dr.zeros(mi.Bool, corner_x * corner_y)
     for dx in (0, 1):
         for dy in (0, 1):
             dr.scatter(corner_used, True, (ty + dy) * corner_x + tx + dx, tile_smooth)
-    in_image = (cx * s < w) & (cy * s < h)
-    layout = TileLayout(
+    corner_slots = dr.compress(corner_used)  # inside the image: a smooth tile's far corner is
+    cx, cy = corner_slots % corner_x, corner_slots // corner_x
+    centre_slots = dr.compress(tile_smooth)
+    tx, ty = centre_slots % tiles_x, centre_slots // tiles_x
+    exact_pixels = dr.compress(gb.valid & ~pixel_smooth)
+    dr.eval(pixel_tile, pixel_smooth, tile_smooth)
+    return TileLayout(
         size=s, tiles_x=tiles_x, pixel_tile=pixel_tile, pixel_smooth=pixel_smooth,
-        exact_pixels=dr.compress(gb.valid & ~pixel_smooth),
-        corners=dr.select(in_image, cy * s * w + cx * s, 0), corner_used=corner_used,
-        centres=dr.minimum(ty * s + s // 2, h - 1) * w + dr.minimum(tx * s + s // 2, w - 1),
+        exact_pixels=exact_pixels, exact_attributes=_attributes(gb, exact_pixels),
+        corner_slots=corner_slots, corner_attributes=_attributes(gb, cy * s * w + cx * s),
+        centre_slots=centre_slots, centre_attributes=_attributes(gb, (ty * s + s // 2) * w + tx * s + s // 2),
         tile_smooth=tile_smooth,
     )
-    dr.eval(layout.pixel_tile, layout.pixel_smooth, layout.exact_pixels, layout.corners, layout.corner_used,
-            layout.centres, layout.tile_smooth)
-    return layout
 
 
-def _shade_at(gb: GBuffer, pixels: mi.UInt32, lights, material, component) -> mi.Color3f:
-    n = dr.gather(mi.Vector3f, gb.n_shading, pixels)
-    p = dr.gather(mi.Point3f, gb.p, pixels)
-    v = dr.gather(mi.Vector3f, gb.v, pixels)
-    return shade(n, p, v, lights, material, component)
+def _attributes(gb: GBuffer, pixels: mi.UInt32) -> tuple[mi.Vector3f, mi.Point3f, mi.Vector3f]:
+    """N, p and V of ``pixels``, copied compactly (stored with the layout, as the segment
+    layout stores its end points': gathering them from the G-buffer each call would touch
+    every cache line per-pixel Phong reads)."""
+    attrs = (dr.gather(mi.Vector3f, gb.n_shading, pixels), dr.gather(mi.Point3f, gb.p, pixels),
+             dr.gather(mi.Vector3f, gb.v, pixels))
+    dr.eval(*attrs)
+    return attrs
 
 
-def _with_exact_pixels(gb: GBuffer, layout: TileLayout, image: mi.Color3f, lights, material, component) -> mi.Color3f:
-    """``image`` with the pixels of non-smooth tiles shaded exactly."""
+def _with_exact_pixels(layout: TileLayout, image, lights, material, component) -> mi.Color3f:
+    """``image`` (one channel if grey, else RGB) with the pixels of non-smooth tiles shaded exactly."""
     if dr.width(layout.exact_pixels):
-        dr.scatter(image, _shade_at(gb, layout.exact_pixels, lights, material, component), layout.exact_pixels)
-    return image
+        colour = shade(*layout.exact_attributes, lights, material, component)
+        colour = colour.x if isinstance(image, mi.Float) else colour
+        dr.eval(image, colour)
+        dr.scatter(image, colour, layout.exact_pixels)
+    return mi.Color3f(image)
 
 
-def _shade_points(gb: GBuffer, points: mi.UInt32, used: mi.Bool, lights, material, component) -> tuple:
-    """Exact colours at ``points[used]``, as an array indexed like ``points``; and their count."""
-    which = dr.compress(used)
-    colour = dr.zeros(mi.Color3f, dr.width(points))
-    if dr.width(which):
-        dr.scatter(colour, _shade_at(gb, dr.gather(mi.UInt32, points, which), lights, material, component), which)
+def _shade_points(slots: mi.UInt32, attributes: tuple, size: int, lights, material, component) -> tuple:
+    """Exact colours of points with ``attributes`` (N, p, V), in an array of ``size``
+    entries at ``slots``; and their count.
+
+    Entries not in ``slots`` are never read, so they are left uninitialised. With grey
+    colours one channel is kept (a ``Float`` array), as the segment method does.
+    """
+    grey = is_grey(lights, material)
+    colour = dr.empty(mi.Float if grey else mi.Color3f, size)
+    if dr.width(slots):
+        shaded = shade(*attributes, lights, material, component)
+        dr.scatter(colour, shaded.x if grey else shaded, slots)
     dr.eval(colour)
-    return colour, dr.width(which)
+    return colour, dr.width(slots)
 
 
 def tile(gb: GBuffer, spans: Spans, *, lights: tuple[Light, ...], material: Material, component: str,
          k: int = 2, max_angle: float = 10.0, max_depth: float = 0.05) -> ShadingResult:
     """2^k × 2^k tiles, exact at the corners, bilinear inside; exact pixels where not smooth."""
     layout = tile_layout(gb, spans, check_k(k, min(gb.width, gb.height)), *check_thresholds(max_angle, max_depth))
-    colour, shaded = _shade_points(gb, layout.corners, layout.corner_used, lights, material, component)
     s, corner_x = layout.size, layout.tiles_x + 1
+    corners = corner_x * (-(-gb.height // s) + 1)
+    colour, shaded = _shade_points(layout.corner_slots, layout.corner_attributes, corners, lights, material, component)
     idx = dr.arange(mi.UInt32, gb.pixels)
     x, y = idx % gb.width, idx // gb.width
     c00 = (y // s) * corner_x + x // s
     active = layout.pixel_smooth
-    i00, i10, i01, i11 = (dr.gather(mi.Color3f, colour, c00 + d, active) for d in (0, 1, corner_x, corner_x + 1))
+    i00, i10, i01, i11 = (dr.gather(type(colour), colour, c00 + d, active) for d in (0, 1, corner_x, corner_x + 1))
     u = mi.Float(x % s) * (1.0 / s)
     v = mi.Float(y % s) * (1.0 / s)
     top = dr.fma(i10, u, i00 * (1.0 - u))
     bottom = dr.fma(i11, u, i01 * (1.0 - u))
     image = dr.select(active, dr.fma(bottom, v, top * (1.0 - v)), 0.0)
-    image = _with_exact_pixels(gb, layout, image, lights, material, component)
+    image = _with_exact_pixels(layout, image, lights, material, component)
     return ShadingResult(image, shaded + dr.width(layout.exact_pixels), gb.covered)
 
 
@@ -164,9 +181,10 @@ def vrs(gb: GBuffer, spans: Spans, *, lights: tuple[Light, ...], material: Mater
         k: int = 2, max_angle: float = 10.0, max_depth: float = 0.05) -> ShadingResult:
     """Variable rate shading: one exact shading per smooth 2^k × 2^k block, copied to its pixels."""
     layout = tile_layout(gb, spans, check_k(k, min(gb.width, gb.height)), *check_thresholds(max_angle, max_depth))
-    colour, shaded = _shade_points(gb, layout.centres, layout.tile_smooth, lights, material, component)
-    image = dr.select(layout.pixel_smooth, dr.gather(mi.Color3f, colour, layout.pixel_tile, layout.pixel_smooth), 0.0)
-    image = _with_exact_pixels(gb, layout, image, lights, material, component)
+    colour, shaded = _shade_points(layout.centre_slots, layout.centre_attributes, dr.width(layout.tile_smooth),
+                                   lights, material, component)
+    image = dr.select(layout.pixel_smooth, dr.gather(type(colour), colour, layout.pixel_tile, layout.pixel_smooth), 0.0)
+    image = _with_exact_pixels(layout, image, lights, material, component)
     return ShadingResult(image, shaded + dr.width(layout.exact_pixels), gb.covered)
 
 
