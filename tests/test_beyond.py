@@ -155,9 +155,9 @@ def test_adaptive_keeps_the_bound_where_it_applies(ortho_coarse: Frame, tau: flo
 
     frame, light = ortho_coarse, np.array([1.0, 1.0, 1.0]) / np.sqrt(3.0)
     image, result = frame.shade("adaptive", component="diffuse", tau=tau, k_max=5)
-    layout = adaptive_layout(frame.gb, frame.spans, tau=tau, n=20.0, component="diffuse", k_max=5)
-    end_px = np.array(layout.end_px)
-    left = np.array(layout.pixel_end)[frame.valid.ravel()]
+    layout, _ = adaptive_layout(frame.gb, frame.spans, tau=tau, n=20.0, component="diffuse", k_max=5)
+    end_px = np.array(layout.end_y) * frame.gb.width + np.array(layout.end_x)
+    left = (np.array(layout.pixel_code) >> layout.k)[frame.valid.ravel()]
     right = np.minimum(left + 1, len(end_px) - 1)
     pixels = np.nonzero(frame.valid.ravel())[0]
     t = (pixels - end_px[left]) * np.array(layout.inv_length)[left]

@@ -8,8 +8,9 @@ pixel); a segment whose end normals are ``ξ`` apart is kept when the paper's bo
     diffuse:  1 − cos(ξ/2) ≤ τ,        specular:  1 − cos^n(ξ/2) ≤ τ
 
 (``both``: the larger of the two), and otherwise halved, down to single pixels. Kept
-segments are shaded exactly at their end points and linearly inside. The bound is the
-paper's, derived for the midpoint with the highlight centred, and its guarantee holds only
+segments are shaded exactly at their end points and linearly inside, by the segment
+method's own kernels (:func:`shadelib.methods.segment.interpolate` on a clamped layout).
+The bound is the paper's, derived for the midpoint with the highlight centred, and its guarantee holds only
 where the paper's assumptions do (see the paper reproduction); the sweeps report the
 achieved error against τ.
 
@@ -21,7 +22,6 @@ made once per G-buffer and cached (like the segment layouts); its wall time is r
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass
 
 import drjit as dr
 import mitsuba as mi
@@ -29,29 +29,10 @@ import numpy as np
 
 from ..gbuffer import GBuffer
 from ..scene import Light, Material
-from ..shading import shade
 from ..spans import Spans
-from .layout import check_k
+from .layout import SegmentLayout, check_k, layout_from_end_points
 from .registry import ShadingResult, register_method
-
-
-@dataclass
-class AdaptiveLayout:
-    """Chosen segments as end-point marks.
-
-    Attributes:
-        end_px: Flat pixel index of every end point, in pixel order.
-        pixel_end: Per pixel, the index of the nearest end point at or left of it.
-        inv_length: Per end point, ``1 / (x_next − x)`` towards the next end point of its
-            span (1 for a span's last pixel, which interpolates over nothing).
-        stats: Segment-length histogram (``k_hist``: chosen k → count), mean segment
-            length and ``choice_wall_ms``.
-    """
-
-    end_px: mi.UInt32
-    pixel_end: mi.UInt32
-    inv_length: mi.Float
-    stats: dict
+from .segment import interpolate
 
 
 def check_tau(tau: object) -> float:
@@ -69,20 +50,23 @@ def segment_bound(cos_xi: mi.Float, n: float, component: str) -> mi.Float:
 
 
 def adaptive_layout(gb: GBuffer, spans: Spans, *, tau: float, n: float, component: str,
-                    k_max: int) -> AdaptiveLayout:
-    """The chosen segments of ``gb`` (cached on ``spans``)."""
+                    k_max: int) -> tuple[SegmentLayout, dict]:
+    """The chosen segments of ``gb`` as a clamped segment layout, and statistics of the
+    choice: ``k_hist`` (chosen k → count), ``mean_segment_px``, ``choice_wall_ms``
+    (cached on ``spans``)."""
     key = ("adaptive", tau, n, component, k_max)
     if key not in spans.layouts:
         dr.sync_thread()
         start = time.perf_counter()
-        layout = _choose(gb, spans, tau, n, component, k_max)
+        layout, stats = _choose(gb, spans, tau, n, component, k_max)
         dr.sync_thread()
-        layout.stats["choice_wall_ms"] = round((time.perf_counter() - start) * 1e3, 3)
-        spans.layouts[key] = layout
+        stats["choice_wall_ms"] = round((time.perf_counter() - start) * 1e3, 3)
+        spans.layouts[key] = layout, stats
     return spans.layouts[key]
 
 
-def _choose(gb: GBuffer, spans: Spans, tau: float, n: float, component: str, k_max: int) -> AdaptiveLayout:
+def _choose(gb: GBuffer, spans: Spans, tau: float, n: float, component: str,
+            k_max: int) -> tuple[SegmentLayout, dict]:
     size = 1 << k_max
     idx = dr.arange(mi.UInt32, gb.pixels)
     offset = spans.pixel_offset
@@ -116,21 +100,11 @@ def _choose(gb: GBuffer, spans: Spans, tau: float, n: float, component: str, k_m
         dr.scatter(right, r, first + 1, two)
         dr.eval(left, right, marks)
 
-    end_px = dr.compress(marks)
-    pixel_end = dr.select(gb.valid, dr.cumsum(mi.UInt32(marks)) - 1, 0)
-    e = dr.arange(mi.UInt32, dr.width(end_px))
-    nxt = dr.minimum(e + 1, dr.width(end_px) - 1)
-    x_next = dr.gather(mi.UInt32, end_px, nxt)
-    same_span = (nxt != e) & (dr.gather(mi.UInt32, spans.pixel_span, x_next)
-                              == dr.gather(mi.UInt32, spans.pixel_span, end_px))
-    inv_length = dr.select(same_span, dr.rcp(mi.Float(x_next - end_px)), 1.0)
     chosen = np.concatenate(lengths) if lengths else np.zeros(0, np.uint32)
     ks, counts = np.unique(np.ceil(np.log2(np.maximum(chosen, 1))).astype(int), return_counts=True)
-    layout = AdaptiveLayout(end_px=end_px, pixel_end=pixel_end, inv_length=inv_length,
-                            stats={"k_hist": {int(k): int(c) for k, c in zip(ks, counts)},
-                                   "mean_segment_px": float(chosen.mean()) if chosen.size else 0.0})
-    dr.eval(layout.end_px, layout.pixel_end, layout.inv_length)
-    return layout
+    stats = {"k_hist": {int(k): int(c) for k, c in zip(ks, counts)},
+             "mean_segment_px": float(chosen.mean()) if chosen.size else 0.0}
+    return layout_from_end_points(gb, spans, marks, k_max), stats
 
 
 def adaptive(gb: GBuffer, spans: Spans, *, lights: tuple[Light, ...], material: Material, component: str,
@@ -139,21 +113,11 @@ def adaptive(gb: GBuffer, spans: Spans, *, lights: tuple[Light, ...], material: 
     if material.model != "blinn_phong":
         raise ValueError(f"material model {material.model!r} does not apply to adaptive: its bound is the "
                          "paper's, for the Blinn-Phong lobe; allowed: blinn_phong")
-    layout = adaptive_layout(gb, spans, tau=check_tau(tau), n=material.n, component=component,
-                             k_max=check_k(k_max, gb.width))
-    e = layout.end_px
-    colour = shade(dr.gather(mi.Vector3f, gb.n_shading, e), dr.gather(mi.Point3f, gb.p, e),
-                   dr.gather(mi.Vector3f, gb.v, e), lights, material, component)
-    dr.eval(colour)
-    left = layout.pixel_end
-    right = dr.minimum(left + 1, dr.width(e) - 1)
-    active = gb.valid
-    x_left = dr.gather(mi.UInt32, e, left, active)
-    t = mi.Float(dr.arange(mi.UInt32, gb.pixels) - x_left) * dr.gather(mi.Float, layout.inv_length, left, active)
-    c_left = dr.gather(mi.Color3f, colour, left, active)
-    c_right = dr.gather(mi.Color3f, colour, right, active)
-    image = dr.select(active, dr.fma(c_right, t, c_left * (1.0 - t)), 0.0)
-    return ShadingResult(image, dr.width(e), gb.covered, stats=dict(layout.stats))
+    layout, stats = adaptive_layout(gb, spans, tau=check_tau(tau), n=material.n, component=component,
+                                    k_max=check_k(k_max, gb.width))
+    result = interpolate(gb, layout, lights=lights, material=material, component=component)
+    result.stats = dict(stats)
+    return result
 
 
 register_method("adaptive", adaptive, params=("tau", "k_max"))

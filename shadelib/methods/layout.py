@@ -183,6 +183,38 @@ def _build_layout(gb: GBuffer, spans: Spans, k: int, end: str) -> SegmentLayout:
     return layout
 
 
+def layout_from_end_points(gb: GBuffer, spans: Spans, is_end: mi.Bool, k: int) -> SegmentLayout:
+    """A clamped layout whose end points are the marked pixels.
+
+    ``is_end`` must mark the first and the last pixel of every span, and consecutive marks
+    of a span must lie at most ``2^k`` pixels apart; each mark is the left end of the
+    segment up to the next mark (a span's last pixel: a segment of one pixel).
+    """
+    end_px = dr.compress(is_end)
+    total = dr.width(end_px)
+    if (total << k) >= NO_SEGMENT:
+        raise ValueError(f"k = {k} is too large for this image: segment codes overflow 32 bits")
+    e = dr.arange(mi.UInt32, total)
+    nxt = dr.minimum(e + 1, total - 1)
+    x_next = dr.gather(mi.UInt32, end_px, nxt)
+    same_span = (nxt != e) & (dr.gather(mi.UInt32, spans.pixel_span, x_next)
+                              == dr.gather(mi.UInt32, spans.pixel_span, end_px))
+    owned = dr.select(same_span, x_next - end_px, 1)
+    pixel_end = dr.cumsum(mi.UInt32(is_end)) - 1
+    v = dr.arange(mi.UInt32, gb.pixels) - dr.gather(mi.UInt32, end_px, pixel_end, gb.valid)
+    layout = SegmentLayout(
+        k=k, end="clamp", end_prim=dr.gather(mi.UInt32, gb.prim_id, end_px), end_x=end_px % gb.width,
+        end_y=end_px // gb.width, end_is_tail=dr.zeros(mi.Bool, total),
+        inv_length=dr.select(same_span, dr.rcp(mi.Float(owned)), 1.0),
+        pixel_code=dr.select(gb.valid, (pixel_end << k) | v, NO_SEGMENT), segments=total,
+        end_n=dr.gather(mi.Vector3f, gb.n_shading, end_px), end_p=dr.gather(mi.Point3f, gb.p, end_px),
+        end_v=dr.gather(mi.Vector3f, gb.v, end_px), seg_end=e, seg_pixel=end_px, seg_pixels=owned,
+    )
+    dr.eval(layout.end_prim, layout.end_x, layout.end_y, layout.end_is_tail, layout.inv_length,
+            layout.pixel_code, layout.end_n, layout.end_p, layout.end_v, layout.seg_pixels)
+    return layout
+
+
 def end_point_values(gb: GBuffer, layout: SegmentLayout, evaluate: Callable[..., tuple]) -> list:
     """``evaluate(n, p, v)`` at every end point, as arrays indexed by end point.
 

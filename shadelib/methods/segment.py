@@ -24,7 +24,7 @@ from ..gbuffer import GBuffer
 from ..scene import Light, Material
 from ..shading import shade
 from ..spans import Spans
-from .layout import check_end, check_k, end_point_values, reconstruct, segment_layout
+from .layout import SegmentLayout, check_end, check_k, end_point_values, reconstruct, segment_layout
 from .registry import ShadingResult, register_method
 
 
@@ -34,13 +34,9 @@ def is_grey(lights: tuple[Light, ...], material: Material) -> bool:
                                              *(light.intensity for light in lights)))
 
 
-def segment(gb: GBuffer, spans: Spans, *, lights: tuple[Light, ...], material: Material, component: str,
-            k: int = 2, end: str = "extrapolate", threads: str = "pixel") -> ShadingResult:
-    """Segments of 2^k pixels, exact at the end points, linear intensity inside.
-
-    ``threads`` (``"pixel"`` or ``"segment"``) only changes how the work is scheduled.
-    """
-    layout = segment_layout(gb, spans, check_k(k, gb.width), check_end(end))
+def interpolate(gb: GBuffer, layout: SegmentLayout, *, lights: tuple[Light, ...], material: Material,
+                component: str, threads: str = "pixel") -> ShadingResult:
+    """Shade the end points of ``layout`` exactly and every pixel linearly between its two."""
     grey = is_grey(lights, material)
 
     def evaluate(n, p, v):
@@ -54,6 +50,16 @@ def segment(gb: GBuffer, spans: Spans, *, lights: tuple[Light, ...], material: M
 
     values = end_point_values(gb, layout, evaluate)
     return ShadingResult(reconstruct(gb, layout, values, pixel, threads), layout.exact_evals, gb.covered)
+
+
+def segment(gb: GBuffer, spans: Spans, *, lights: tuple[Light, ...], material: Material, component: str,
+            k: int = 2, end: str = "extrapolate", threads: str = "pixel") -> ShadingResult:
+    """Segments of 2^k pixels, exact at the end points, linear intensity inside.
+
+    ``threads`` (``"pixel"`` or ``"segment"``) only changes how the work is scheduled.
+    """
+    layout = segment_layout(gb, spans, check_k(k, gb.width), check_end(end))
+    return interpolate(gb, layout, lights=lights, material=material, component=component, threads=threads)
 
 
 register_method("segment", segment, params=("k", "end"))
