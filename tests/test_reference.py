@@ -17,7 +17,7 @@ import shadelib
 import shadelib as sl
 from experiments import cli
 from experiments.sweep.references import GroupReferences
-from shadelib.measure import metrics, timing
+from shadelib.measure import metrics, regions, timing
 from shadelib.render import reference
 
 CAMERA = sl.Camera(width=96, height=96)
@@ -87,7 +87,7 @@ def test_dense_torus_is_dense_enough() -> None:
     change = metrics.error_metrics(half.image, full.image, both)["mean_rel_err"]
     gb = sl.render_gbuffer(sl.Scene(sl.torus(96), camera))  # the densest torus the shipped configs use
     phong = sl.shade_image(gb, sl.find_spans(gb), "phong", lights=lights, material=material).to_numpy(gb)
-    interior = metrics.region_masks(gb.to_numpy("valid"), full.valid).interior
+    interior = regions.region_masks(gb.to_numpy("valid"), full.valid).interior
     measured = metrics.error_metrics(phong, full.image, interior)["mean_rel_err"]
     assert change < 0.1 * measured
 
@@ -122,18 +122,18 @@ def test_region_masks_split_the_pixels_covered_in_both() -> None:
     shadow[4, 4] = True
     apart = np.zeros_like(test)
     apart[3, 4] = apart[2, 3] = apart[0, 0] = True  # interior, silhouette, uncovered
-    interior, silhouette, mismatch, _ = metrics.region_masks(test, ref, outside_model=shadow, apart=apart)
+    interior, silhouette, mismatch, _ = regions.region_masks(test, ref, outside_model=shadow, apart=apart)
     both = test & ref
     assert not (interior & silhouette).any() and not (interior & mismatch).any() and not (silhouette & mismatch).any()
     assert ((interior | silhouette | mismatch | shadow) & both).sum() == both.sum()
     assert silhouette[2:7, 3].all() and silhouette[2:7, 6].all()  # next to the columns covered once
     assert np.argwhere(mismatch).tolist() == [[3, 4]]  # silhouette first; never an uncovered pixel
     assert interior[3, 5] and not interior[4, 4] and not interior[3, 4]
-    assert not metrics.region_masks(test, ref).mismatch.any()
+    assert not regions.region_masks(test, ref).mismatch.any()
     with pytest.raises(ValueError, match="differ in shape"):
-        metrics.region_masks(test, ref[:8])
+        regions.region_masks(test, ref[:8])
     with pytest.raises(ValueError, match="apart must be a 2-D boolean mask"):
-        metrics.region_masks(test, ref, apart=apart.astype(float))
+        regions.region_masks(test, ref, apart=apart.astype(float))
 
 
 def test_hits_apart() -> None:
@@ -141,11 +141,11 @@ def test_hits_apart() -> None:
     b = a.copy()
     b[0, 1] = [0.3, 0.4, 0.0]  # 0.5 away
     tolerance = np.full((2, 3), 0.5)
-    assert not metrics.hits_apart(a, b, tolerance).any()  # at the tolerance: the same surface
+    assert not regions.hits_apart(a, b, tolerance).any()  # at the tolerance: the same surface
     tolerance[0, 1] = 0.49
-    assert np.argwhere(metrics.hits_apart(a, b, tolerance)).tolist() == [[0, 1]]
+    assert np.argwhere(regions.hits_apart(a, b, tolerance)).tolist() == [[0, 1]]
     with pytest.raises(ValueError, match="test_p and reference_p"):
-        metrics.hits_apart(a, b[:1], tolerance)
+        regions.hits_apart(a, b[:1], tolerance)
 
 
 def test_ground_truth_hit_points_lie_on_the_smooth_surface() -> None:

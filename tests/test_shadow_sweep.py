@@ -22,7 +22,7 @@ from experiments.sweep.grid import expand
 from experiments.sweep.runkey import RunHasher
 from experiments.sweep.runs import matches, select_runs
 from experiments.sweep.store import columns
-from shadelib.measure import io, metrics
+from shadelib.measure import io, regions
 from shadelib.render import reference
 from shadelib.methods import registry
 
@@ -84,16 +84,16 @@ def test_shadow_edges_are_the_covered_pixels_next_to_a_change_of_visibility() ->
     shadowed = np.zeros((6, 7, 2), bool)
     shadowed[:, 3:, 0] = True  # light 0: a vertical edge between columns 2 and 3
     shadowed[0, 0, 1] = True  # light 1: one dark corner pixel
-    edge = metrics.shadow_edges(shadowed, covered)
+    edge = regions.shadow_edges(shadowed, covered)
     want = np.zeros_like(covered)
     want[:, 2:4] = True
     want[:2, :2] = True
     assert np.array_equal(edge, want)  # column 6 is uncovered: neither an edge nor a change
-    assert not metrics.shadow_edges(np.ones((6, 7, 1), bool), covered).any()
+    assert not regions.shadow_edges(np.ones((6, 7, 1), bool), covered).any()
     with pytest.raises(ValueError, match="shadowed must be an"):
-        metrics.shadow_edges(shadowed[..., 0], covered)
+        regions.shadow_edges(shadowed[..., 0], covered)
     with pytest.raises(ValueError, match="shadowed must be an"):
-        metrics.shadow_edges(shadowed.astype(float), covered)
+        regions.shadow_edges(shadowed.astype(float), covered)
 
 
 def test_region_masks_put_shadow_edges_after_silhouette_and_mismatch() -> None:
@@ -105,14 +105,14 @@ def test_region_masks_put_shadow_edges_after_silhouette_and_mismatch() -> None:
     apart[3, 3] = True
     edge = np.zeros_like(test)
     edge[2:7, 3] = edge[2:7, 6] = True
-    regions = metrics.region_masks(test, ref, apart=apart, shadow_edge=edge, outside_model=edge)
+    got = regions.region_masks(test, ref, apart=apart, shadow_edge=edge, outside_model=edge)
     both = test & ref
-    parts = (regions.interior, regions.silhouette, regions.mismatch, regions.shadow_edge)
+    parts = (got.interior, got.silhouette, got.mismatch, got.shadow_edge)
     assert sum(p.astype(int) for p in parts).max() == 1 and np.array_equal(np.logical_or.reduce(parts), both)
-    assert np.argwhere(regions.shadow_edge)[:, 1].tolist() == [3] * 4 and not regions.shadow_edge[3, 3]
-    assert not metrics.region_masks(test, ref).shadow_edge.any()
+    assert np.argwhere(got.shadow_edge)[:, 1].tolist() == [3] * 4 and not got.shadow_edge[3, 3]
+    assert not regions.region_masks(test, ref).shadow_edge.any()
     with pytest.raises(ValueError, match="shadow_edge must be a 2-D boolean mask"):
-        metrics.region_masks(test, ref, shadow_edge=edge.astype(int))
+        regions.region_masks(test, ref, shadow_edge=edge.astype(int))
 
 
 # --- the mesh's shadows against the truth's --------------------------------------------------
@@ -139,7 +139,7 @@ def test_phong_with_shadows_agrees_with_the_truth_inside_the_shadows(sphere_trut
     shadowed = mesh_shadows(gb, LIGHTS)
     agree = valid & (shadowed == truth.shadowed).all(axis=-1)
     assert (valid & ~agree).sum() < 0.02 * truth.shadowed.any(axis=-1).sum()  # a dense sphere's outline
-    inside = agree & truth.shadowed.any(axis=-1) & ~metrics.shadow_edges(truth.shadowed, truth.valid)
+    inside = agree & truth.shadowed.any(axis=-1) & ~regions.shadow_edges(truth.shadowed, truth.valid)
     assert inside.sum() > 300
     def rel(a: np.ndarray) -> np.ndarray:
         return (np.abs(a - truth.image).max(axis=-1) / truth.image.max(axis=-1).clip(1e-3))[inside]

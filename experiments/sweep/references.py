@@ -16,7 +16,8 @@ import numpy as np
 
 import shadelib as sl
 from shadelib.render import gbuffer, reference
-from shadelib.measure import metrics, timing
+from shadelib.measure import regions, timing
+from shadelib.measure.prepared import PreparedReference
 from shadelib import visibility
 
 #: The references a config can name, and what each is.
@@ -36,7 +37,7 @@ CACHE_FORMAT = 3
 @dataclass
 class Reference:
     """A reference image and the regions errors against it are measured on
-    (:func:`shadelib.measure.metrics.region_masks`); with shadows, ``shadow_px`` counts the measured
+    (:func:`shadelib.measure.regions.region_masks`); with shadows, ``shadow_px`` counts the measured
     pixels (covered in both) that the reference shadows from some light (None without shadows)."""
 
     image: np.ndarray
@@ -47,13 +48,17 @@ class Reference:
     outside_model_px: int
     description: str
     shadow_px: int | None = None
-    _flip: dict[float, metrics.FlipReference] = field(default_factory=dict, repr=False, compare=False)
+    _prepared: dict[tuple[float, float], PreparedReference] = field(default_factory=dict, repr=False,
+                                                                     compare=False)
 
-    def flip(self, exposure: float) -> metrics.FlipReference:
-        """The image filtered once for FLIP at ``exposure``: every run of the group compares with it."""
-        if exposure not in self._flip:
-            self._flip[exposure] = metrics.flip_reference(self.image, exposure=exposure)
-        return self._flip[exposure]
+    def prepared(self, threshold: float, exposure: float) -> PreparedReference:
+        """The image and its regions prepared once for the metrics (at the relative error's
+        ``threshold``, FLIP's ``exposure``): every run of the group compares with it."""
+        if (threshold, exposure) not in self._prepared:
+            masks = {"interior": self.interior, "silhouette": self.silhouette, "shadow_edge": self.shadow_edge}
+            self._prepared[threshold, exposure] = PreparedReference(self.image, masks, threshold=threshold,
+                                                                    exposure=exposure)
+        return self._prepared[threshold, exposure]
 
 
 def _mesh_key(mesh: sl.TriangleMesh) -> object:
@@ -105,11 +110,11 @@ class GroupReferences:
                                                           material=material, component=component, shadows=shadows,
                                                           terminator=terminator), counter=self.counter)
         if not shadows:
-            return Reference(result.to_numpy(self.gb), *metrics.region_masks(self.mask, self.mask), 0,
+            return Reference(result.to_numpy(self.gb), *regions.region_masks(self.mask, self.mask), 0,
                              REFERENCES["phong"])
         shadowed = self.mesh_shadowed(terminator)
-        edge = metrics.shadow_edges(shadowed, self.mask)
-        return Reference(result.to_numpy(self.gb), *metrics.region_masks(self.mask, self.mask, shadow_edge=edge), 0,
+        edge = regions.shadow_edges(shadowed, self.mask)
+        return Reference(result.to_numpy(self.gb), *regions.region_masks(self.mask, self.mask, shadow_edge=edge), 0,
                          REFERENCES["phong"] + f", with shadow rays ({terminator})",
                          int((shadowed.any(axis=-1) & self.mask).sum()))
 
@@ -127,12 +132,12 @@ class GroupReferences:
         edge = None
         if shadows:
             outside |= (self.mesh_shadowed(terminator) != centre["shadowed"]).any(axis=-1) & centre["valid"]
-            edge = metrics.shadow_edges(centre["shadowed"], centre["valid"])
-        apart = metrics.hits_apart(self.gb.to_numpy("p"), centre["p"], gbuffer.same_surface_tolerance(self.gb))
-        regions = metrics.region_masks(self.mask, centre["valid"], outside_model=outside & self.mask, apart=apart,
-                                       shadow_edge=edge)
+            edge = regions.shadow_edges(centre["shadowed"], centre["valid"])
+        apart = regions.hits_apart(self.gb.to_numpy("p"), centre["p"], gbuffer.same_surface_tolerance(self.gb))
+        found = regions.region_masks(self.mask, centre["valid"], outside_model=outside & self.mask, apart=apart,
+                                 shadow_edge=edge)
         shadow_px = int((centre["shadowed"].any(axis=-1) & self.mask & centre["valid"]).sum()) if shadows else None
-        return Reference(truth["image"], *regions, int((outside & self.mask).sum()),
+        return Reference(truth["image"], *found, int((outside & self.mask).sum()),
                          f"{REFERENCES[name]}: {truth['surface']}", shadow_px)
 
     def _render(self, n: float, component: str, *, spp: int) -> dict:

@@ -27,7 +27,8 @@ from typing import Any
 import numpy as np
 
 import shadelib as sl
-from shadelib.measure import machine, metrics, timing, vdp
+from shadelib.measure import machine, timing, vdp
+from shadelib.measure.prepared import Comparison
 from shadelib.render import temporal
 from shadelib.methods import frame_spans, get_method
 
@@ -36,6 +37,7 @@ from .frames import path_row
 from .grid import Run
 from ..outputs.images import HeatMaps, png_clipped, save_error_images, save_png
 from .background import BackgroundWriter
+from .memory import keep_freed_memory
 from .phases import PhaseClock
 from .references import GroupReferences, Reference
 from .runs import matches, run_fields, run_file_stem, run_from_fields, run_job_fields, run_label
@@ -198,6 +200,7 @@ class GroupWorker:
         self.job = job
         self.cfg = Config.model_validate(job.config)
         sl.set_backend(self.cfg.backend)
+        keep_freed_memory()  # in whichever process runs the group (this one, or a Dask worker)
         self.config_dir, self.out_dir = Path(job.config_dir), Path(job.out_dir)
         self.counter = timing.KernelCounter()
         self._reported = (0, 0)  # the counter's totals when the last outcome was yielded
@@ -317,35 +320,32 @@ class GroupWorker:
                                       lights=self.lights, material=material, component=run.component,
                                       shadows=run.shadows, terminator=run.terminator, **params)
 
-    def _errors(self, image: np.ndarray, ref: Reference, *, jod: bool = True) -> tuple[dict, np.ndarray | None]:
+    def _errors(self, image: np.ndarray, ref: Reference, *, jod: bool = True) -> tuple[dict, Comparison]:
         """Error columns against one reference: interior pixels, silhouette separately; the
         mismatch pixels (the two show different parts of the surface) are counted only; with
         shadows, the shadowed pixels are counted and the shadow edges measured apart. With them the
-        FLIP map ``flip_mean`` averages (None without perceptual metrics)."""
-        threshold = self.cfg.threshold
-        errors = metrics.error_metrics(image, ref.image, ref.interior, threshold=threshold)
+        comparison, which holds the FLIP values ``flip_mean`` averages for the saved map."""
+        compared = Comparison(image, ref.prepared(self.cfg.threshold, self.cfg.metrics.flip_exposure))
+        errors = compared.errors("interior")
         out = {k: v for k, v in errors.items() if k != "n_pixels"}
         out.update(interior_px=errors["n_pixels"], silhouette_px=int(ref.silhouette.sum()),
                    mismatch_px=int(ref.mismatch.sum()), outside_model_px=ref.outside_model_px)
         if ref.silhouette.any():
-            sil = metrics.error_metrics(image, ref.image, ref.silhouette, threshold=threshold)
+            sil = compared.errors("silhouette")
             out.update(sil_mean_rel_err=sil["mean_rel_err"], sil_max_abs_err=sil["max_abs_err"], sil_rmse=sil["rmse"])
         if ref.shadow_px is not None:
             out.update(shadow_px=ref.shadow_px, shadow_edge_px=int(ref.shadow_edge.sum()))
         if ref.shadow_edge.any():
-            edge = metrics.error_metrics(image, ref.image, ref.shadow_edge, threshold=threshold)
+            edge = compared.errors("shadow_edge")
             out.update(shadow_edge_mean_rel_err=edge["mean_rel_err"], shadow_edge_max_abs_err=edge["max_abs_err"])
-        flip_map = None
         if self.cfg.metrics.perceptual:
-            out.update(metrics.ciede2000(image, ref.image, ref.interior))
-            exposure = self.cfg.metrics.flip_exposure
-            out["flip_mean"], flip_map = metrics.flip(image, ref.image, ref.interior, exposure=exposure,
-                                                      prepared=ref.flip(exposure))
-            out["ssim"] = metrics.ssim(image, ref.image, ref.interior)
+            out.update(compared.ciede2000("interior"))
+            out["flip_mean"] = compared.flip("interior")
+            out["ssim"] = compared.ssim("interior")
         if self.cfg.metrics.jod and jod:
             out["jod"] = vdp.jod(image, ref.image, ref.interior, display=self.cfg.metrics.display,
                                  exposure=self.cfg.metrics.flip_exposure)
-        return out, flip_map
+        return out, compared
 
     def _timings(self, run: Run, gb, spans, shade: Callable, params: dict) -> dict[str, float]:
         """Time columns: the run's shading with spans cached (amortized) and built in the call (per frame),
@@ -424,27 +424,23 @@ class GroupWorker:
         rows = []
         for name, ref in refs.items():
             with self.clock("metrics"):
-                errors, flip_map = self._errors(image, ref, jod=index is None)
+                errors, compared = self._errors(image, ref, jod=index is None)
             row = {**row_base, "ref": name, **errors}
             if selected:
                 row["image"] = f"{stem}_vs_{name}"
-                self._save_images(run, name, row["image"], image, ref, flip_map)
+                self._save_images(run, name, row["image"], image, ref, compared)
             rows.append(row)
         return rows, image
 
     def _save_images(self, run: Run, name: str, stem: str, image: np.ndarray, ref: Reference,
-                     flip_map: np.ndarray | None) -> None:
-        """Hand the run's error images against ``ref`` to the background writer (the FLIP map
-        computed here when the metrics did not: the writer runs no Dr.Jit kernel)."""
+                     compared: Comparison) -> None:
+        """Hand the run's error images against ``ref`` to the background writer (its FLIP map from
+        ``compared``, computed here when the metrics did not: the writer runs no Dr.Jit kernel)."""
         images = self.cfg.images
         with self.clock("images"):
-            if flip_map is None:
-                exposure = self.cfg.metrics.flip_exposure
-                flip_map = metrics.flip(image, ref.image, ref.interior, exposure=exposure,
-                                        prepared=ref.flip(exposure))[1]
             self.writer.submit(
                 run.key, save_error_images, self.out_dir / "images", stem, image, ref.image, ref.interior,
                 silhouette=ref.silhouette, mismatch=ref.mismatch, shadow_edge=ref.shadow_edge,
                 threshold=self.cfg.threshold, max_size=images.max_size, exposure=images.exposure,
-                flip_map=flip_map, maps=self.maps,
+                flip_map=compared.flip_map("interior"), maps=self.maps,
                 attributes={**run_fields(run), "ref": name, "sweep": self.cfg.name})

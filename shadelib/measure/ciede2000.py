@@ -16,7 +16,7 @@ import mitsuba as mi
 import numpy as np
 from numpy.typing import NDArray
 
-from .ssim import Image, checked_image
+from .checks import Image, checked_image
 
 __all__ = ["D65_XY", "SRGB_TO_XYZ", "delta_e_2000", "image_delta_e", "linear_srgb_to_lab"]
 

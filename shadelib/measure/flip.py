@@ -49,6 +49,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from ..backend import require_variant
+from .checks import checked_pixels
 
 __all__ = ["DEFAULT_PPD", "Filtered", "flip_map", "pixels_per_degree", "prepare_reference"]
 
@@ -141,10 +142,12 @@ Filter = tuple[int, tuple[float, ...], str]
 
 
 class _Grid:
-    """Flat pixel indices of an image, its size opaque so that every size runs the same kernels."""
+    """Flat pixel indices of an image (all, or ``pixels``: flat indices ``y W + x``), its size opaque
+    so that every size runs the same kernels."""
 
-    def __init__(self, height: int, width: int) -> None:
-        self.index = dr.arange(mi.Int32, height * width)
+    def __init__(self, height: int, width: int, pixels: mi.UInt32 | None = None) -> None:
+        self.full = pixels is None
+        self.index = dr.arange(mi.Int32, height * width) if self.full else mi.Int32(pixels)
         self.size = (dr.opaque(mi.Int32, width), dr.opaque(mi.Int32, height))
         row = self.index // self.size[0]
         self.coord = (self.index - row * self.size[0], row)
@@ -155,11 +158,16 @@ class _Grid:
         step = dr.clip(coord + d, 0, size - 1) - coord
         return mi.UInt32(self.index + (step if axis == 0 else step * self.size[0]))
 
+    def at(self, plane: mi.Float) -> mi.Float:
+        """A whole image's ``plane`` at this grid's pixels."""
+        return plane if self.full else dr.gather(mi.Float, plane, mi.UInt32(self.index))
+
 
 def _filter_pass(grid: _Grid, axis: int, sources: list[mi.Float], filters: list[Filter]) -> list[mi.Float]:
     """Each filter's 1-D correlation of its source plane along ``axis``; the taps' gathers are shared
     between the filters that read one plane (a Python loop over the taps, unrolled into one kernel)."""
-    out = [sources[s] * w[0] if kind == EVEN else mi.Float(0.0) for s, w, kind in filters]
+    centre = {s: grid.at(sources[s]) for s, _, kind in filters if kind != ODD}
+    out = [centre[s] * w[0] if kind == EVEN else mi.Float(0.0) for s, w, kind in filters]
     for d in range(1, max(len(w) for _, w, _ in filters)):
         ahead, behind = grid.neighbour(axis, d), grid.neighbour(axis, -d)
         used = {s for s, w, _ in filters if d < len(w)}
@@ -170,7 +178,7 @@ def _filter_pass(grid: _Grid, axis: int, sources: list[mi.Float], filters: list[
                 continue
             pair = plus[s] - minus[s] if kind == ODD else plus[s] + minus[s]
             if kind == ZERO_SUM:
-                pair = dr.fma(sources[s], -2.0, pair)
+                pair = dr.fma(centre[s], -2.0, pair)
             out[k] = dr.fma(pair, w[d], out[k])
     return out
 
@@ -253,8 +261,9 @@ class Filtered:
     planes: tuple[mi.Float, ...]
 
 
-def _filtered(image: mi.TensorXf, ppd: float, linear: bool) -> Filtered:
-    """``image`` (checked) through both passes; the vertical pass left unevaluated (it can join a kernel)."""
+def _filtered(image: mi.TensorXf, ppd: float, linear: bool, pixels: mi.UInt32 | None = None) -> Filtered:
+    """``image`` (checked) through both passes, the vertical one only at ``pixels`` (flat indices; all
+    if None) and left unevaluated (it can join a kernel)."""
     height, width = image.shape[:2]
     grid = _Grid(height, width)
     texel = mi.UInt32(grid.index) * 3
@@ -264,13 +273,14 @@ def _filtered(image: mi.TensorXf, ppd: float, linear: bool) -> Filtered:
     taps = filter_taps(ppd)
     horizontal = _filter_pass(grid, 0, planes, _horizontal_filters(taps))
     dr.eval(horizontal)
-    return Filtered((height, width), ppd, linear, tuple(_filter_pass(grid, 1, horizontal, _vertical_filters(taps))))
+    at = grid if pixels is None else _Grid(height, width, pixels)
+    return Filtered((height, width), ppd, linear, tuple(_filter_pass(at, 1, horizontal, _vertical_filters(taps))))
 
 
-def _error_map(reference: Filtered, test: Filtered) -> mi.Float:
-    """The FLIP map of two filtered images."""
+def _error_map(reference: tuple[mi.Float, ...], test: tuple[mi.Float, ...]) -> mi.Float:
+    """The FLIP values of two filtered images' planes (:class:`Filtered`), pixel by pixel."""
     colours, edges, points = [], [], []
-    for y, rg, by1, by2, edge_x, edge_y, point_x, point_y in (reference.planes, test.planes):
+    for y, rg, by1, by2, edge_x, edge_y, point_x, point_y in (reference, test):
         colours.append(_hunt_lab(_linear_rgb(y, rg, by1 + by2)))
         edges.append(dr.hypot(edge_x, edge_y))
         points.append(dr.hypot(point_x, point_y))
@@ -319,7 +329,7 @@ def prepare_reference(reference_srgb: NDArray[np.floating] | mi.TensorXf, *, ppd
 
 def flip_map(reference_srgb: NDArray[np.floating] | mi.TensorXf | Filtered,
              test_srgb: NDArray[np.floating] | mi.TensorXf, *, ppd: float = DEFAULT_PPD,
-             linear: bool = False) -> NDArray[np.float32]:
+             linear: bool = False, pixels: NDArray[np.integer] | None = None) -> NDArray[np.float32]:
     """The LDR-FLIP error of ``test_srgb`` against ``reference_srgb`` per pixel (module docstring).
 
     Args:
@@ -328,14 +338,17 @@ def flip_map(reference_srgb: NDArray[np.floating] | mi.TensorXf | Filtered,
         test_srgb: The test image, like ``reference_srgb``.
         ppd: Pixels per degree of visual angle; flip-evaluator's default (67.02).
         linear: The inputs are linear RGB in [0, 1], not sRGB-encoded (the decode is skipped).
+        pixels: Flat indices ``y W + x`` of the only pixels wanted (:func:`~.checks.checked_pixels`); the
+            last filter pass and the error then run there alone.
 
     Returns:
-        (H, W) float32 map in [0, 1]; 0 where the images agree.
+        (H, W) float32 map in [0, 1], 0 where the images agree; with ``pixels``, its values at
+        them, in their order (bit for bit the map's).
 
     Raises:
         ValueError: Shapes other than (H, W, 3) or differing, non-float arrays, values outside
             [0, 1] or not finite, a ``ppd`` that is not finite and > 0, a prepared reference
-            of another ``ppd`` or ``linear``.
+            of another ``ppd`` or ``linear``, bad ``pixels``.
     """
     require_variant()
     ppd = _check_ppd(ppd)
@@ -348,7 +361,10 @@ def flip_map(reference_srgb: NDArray[np.floating] | mi.TensorXf | Filtered,
     if isinstance(reference, Filtered) and (reference.ppd, reference.linear) != (ppd, linear):
         raise ValueError(f"reference_srgb was prepared at ppd={reference.ppd:g}, linear={reference.linear}, "
                          f"not at ppd={ppd:g}, linear={linear}")
+    index = None if pixels is None else checked_pixels(pixels, shape)
     if not isinstance(reference, Filtered):
         reference = _filtered(reference, ppd, linear)
         dr.eval(reference.planes)
-    return _error_map(reference, _filtered(test, ppd, linear)).numpy().reshape(shape)
+    planes = reference.planes if index is None else tuple(dr.gather(mi.Float, p, index) for p in reference.planes)
+    values = _error_map(planes, _filtered(test, ppd, linear, index).planes).numpy()
+    return values.reshape(shape) if index is None else values

@@ -19,13 +19,12 @@ import drjit as dr
 import mitsuba as mi
 import numpy as np
 from numpy.typing import NDArray
-from scipy import ndimage
 
 from ..backend import require_variant
 from .ciede2000 import delta_e_2000, linear_srgb_to_lab
 from .flip import Filtered, flip_map, prepare_reference
 from .io import srgb_encode
-from .ssim import ssim_map
+from .ssim import ssim_at
 
 __all__ = [
     "ciede2000",
@@ -51,18 +50,20 @@ def _validate_images(
             f"got image {image_f.shape} and reference {reference_f.shape}"
         )
 
+    return image_f, reference_f, _validate_mask(mask, image_f.shape[:2])
+
+
+def _validate_mask(mask: NDArray[np.bool_], shape: tuple[int, ...], name: str = "mask") -> NDArray[np.bool_]:
+    """``mask`` checked: a bool array of ``shape`` (H, W) that selects a pixel, or a ValueError naming ``name``."""
     mask_b = np.asarray(mask)
     # An int 0/1 mask would silently act as fancy indices, so demand bool.
     if mask_b.dtype != np.bool_:
-        raise ValueError(f"mask must be a bool array, got dtype {mask_b.dtype}")
-    if mask_b.shape != image_f.shape[:2]:
-        raise ValueError(
-            f"mask must have shape (H, W) = {image_f.shape[:2]}, "
-            f"got {mask_b.shape}"
-        )
+        raise ValueError(f"{name} must be a bool array, got dtype {mask_b.dtype}")
+    if mask_b.shape != shape:
+        raise ValueError(f"{name} must have shape (H, W) = {shape}, got {mask_b.shape}")
     if not mask_b.any():
-        raise ValueError("mask must select at least one pixel, got an all-False mask")
-    return image_f, reference_f, mask_b
+        raise ValueError(f"{name} must select at least one pixel, got an all-False mask")
+    return mask_b
 
 
 def _validate_rgb(name: str, value: NDArray[np.floating]) -> NDArray[np.float64]:
@@ -115,17 +116,13 @@ def relative_error(
     every reference channel is <= ``threshold``; in the inputs' float type.
     :func:`relative_error_map` checks its arguments and calls it.
     """
-    usable = reference > threshold
-    # -inf in unusable channels makes them lose the channel max; the division
-    # is skipped there so dark channels raise no divide-by-zero warnings.
-    per_channel = np.divide(
-        np.abs(image - reference),
-        reference,
-        out=np.full(reference.shape, -np.inf, dtype=np.result_type(image, reference)),
-        where=usable,
-    )
-    valid = mask & usable.any(axis=-1)
-    return np.where(valid, per_channel.max(axis=-1), np.nan)
+    # Per channel the same IEEE quotient as a masked division, then -inf where the channel is dark,
+    # and the channel max by two np.maximum (a max along a length-3 axis is ten times slower).
+    with np.errstate(divide="ignore", invalid="ignore"):
+        per_channel = np.abs(image - reference) / reference
+    per_channel = np.where(reference > threshold, per_channel, -np.inf)
+    rel = np.maximum(np.maximum(per_channel[..., 0], per_channel[..., 1]), per_channel[..., 2])
+    return np.where(mask & (rel != -np.inf), rel, np.nan)
 
 
 def relative_error_map(
@@ -198,9 +195,11 @@ def error_metrics(
     """
     image_f, reference_f, mask_b = _validate_images(image, reference, mask)
     _check_option("threshold", threshold, allow_zero=True)
+    return _error_stats(_masked(image_f, mask_b), _masked(reference_f, mask_b), threshold)
 
-    # the masked pixels only, in the image's order: the same values as relative_error_map's, cheaper
-    image_m, reference_m = _masked(image_f, mask_b), _masked(reference_f, mask_b)
+
+def _error_stats(image_m: NDArray[np.float64], reference_m: NDArray[np.float64], threshold: float) -> dict[str, float]:
+    """:func:`error_metrics` of the masked pixels' (N, 3) values, in the image's order."""
     rel = relative_error(image_m, reference_m, threshold)
     rel_values = rel[~np.isnan(rel)]
     max_rel, mean_rel, p99_rel = _max_mean_p99(rel_values)
@@ -215,7 +214,7 @@ def error_metrics(
         with np.errstate(divide="ignore"):
             psnr = float(20.0 * np.log10(peak / rmse))
 
-    n_pixels = int(np.count_nonzero(mask_b))
+    n_pixels = len(image_m)
     return {
         "max_rel_err": max_rel,
         "mean_rel_err": mean_rel,
@@ -262,8 +261,12 @@ def ciede2000(
     image_f, reference_f, mask_b = _validate_images(image, reference, mask)
     require_variant()
     pixels = mi.UInt32(np.flatnonzero(mask_b).astype(np.uint32))
-    delta_e = delta_e_2000(_linear_srgb_to_lab(reference_f, pixels),
-                           _linear_srgb_to_lab(image_f, pixels)).numpy()
+    return _delta_e_stats(delta_e_2000(_linear_srgb_to_lab(reference_f, pixels),
+                                       _linear_srgb_to_lab(image_f, pixels)).numpy())
+
+
+def _delta_e_stats(delta_e: NDArray[np.float64]) -> dict[str, float]:
+    """:func:`ciede2000`'s statistics of the masked pixels' ``dE``."""
     return {
         "de2000_mean": float(np.mean(delta_e)),
         "de2000_p95": float(np.percentile(delta_e, 95)),
@@ -354,7 +357,7 @@ def ssim(
 
     ``ssim = mean_{p in mask, c} S(R, I)(p, c)`` with ``S`` the full SSIM map
     of ``skimage.metrics.structural_similarity`` (7x7 uniform window, computed
-    per channel), computed on Dr.Jit by :func:`shadelib.measure.ssim.ssim_map`. Unlike
+    per channel), computed on Dr.Jit by :func:`shadelib.measure.ssim.ssim_at` at the masked pixels. Unlike
     skimage's own scalar, border pixels are not cropped: the mask alone decides
     which pixels count.
 
@@ -376,92 +379,18 @@ def ssim(
     """
     image_f, reference_f, mask_b = _validate_images(image, reference, mask)
     if data_range is None:
-        masked_reference = _masked(reference_f, mask_b)
-        data_range = float(masked_reference.max() - masked_reference.min())
-        if data_range == 0.0:
-            raise ValueError(
-                "data_range must be > 0, but the reference is constant over "
-                "the mask so the default max - min is 0; pass data_range"
-            )
+        data_range = _data_range(_masked(reference_f, mask_b))
     _check_option("data_range", data_range, allow_zero=False)
     require_variant()
-    return float(_masked(ssim_map(reference_f, image_f, data_range).numpy(), mask_b).mean())
+    return float(ssim_at(reference_f, image_f, data_range, np.flatnonzero(mask_b)).numpy().mean())
 
 
-class Regions(NamedTuple):
-    """Disjoint pixel regions errors are measured on (``(H, W)`` bool masks)."""
-
-    interior: NDArray[np.bool_]
-    silhouette: NDArray[np.bool_]
-    mismatch: NDArray[np.bool_]
-    shadow_edge: NDArray[np.bool_]
-
-
-#: A pixel and its 8 neighbours: "within one pixel".
-_NEIGHBOURS = np.ones((3, 3), dtype=bool)
-
-
-def shadow_edges(shadowed: NDArray[np.bool_], covered: NDArray[np.bool_]) -> NDArray[np.bool_]:
-    """Covered pixels within one pixel (8-neighbourhood) of a change of visibility: a covered
-    neighbour that some light shadows where this pixel is lit, or the other way round.
-
-    Args:
-        shadowed: ``(H, W, L)`` bool, light ``l`` casts a shadow at the pixel.
-        covered: ``(H, W)`` bool; uncovered pixels neither change visibility nor are edges.
-    """
-    shadowed, covered = np.asarray(shadowed), np.asarray(covered)
-    if shadowed.dtype != np.bool_ or shadowed.ndim != 3 or shadowed.shape[:2] != covered.shape:
-        raise ValueError(f"shadowed must be an (H, W, L) boolean array over covered's {covered.shape}, got "
-                         f"{shadowed.dtype} {shadowed.shape}")
-    edge = np.zeros_like(covered, dtype=bool)
-    for light in np.moveaxis(shadowed, -1, 0):
-        dark, lit = light & covered, ~light & covered
-        edge |= (dark & ndimage.binary_dilation(lit, _NEIGHBOURS)) | (lit & ndimage.binary_dilation(dark, _NEIGHBOURS))
-    return edge
-
-
-def hits_apart(test_p: NDArray[np.floating], reference_p: NDArray[np.floating],
-               tolerance: NDArray[np.floating] | float) -> NDArray[np.bool_]:
-    """Pixels whose two hit points (``(H, W, 3)``) lie more than ``tolerance`` apart: the two
-    images show different parts of the surface there (e.g. at an occlusion boundary inside
-    the outline, where the mesh's polygonal silhouette hides or uncovers another part)."""
-    test_p, reference_p = np.asarray(test_p, dtype=np.float64), np.asarray(reference_p, dtype=np.float64)
-    if test_p.shape != reference_p.shape or test_p.ndim != 3 or test_p.shape[-1] != 3:
-        raise ValueError(f"test_p and reference_p must be (H, W, 3) arrays of one shape, got {test_p.shape} "
-                         f"and {reference_p.shape}")
-    return np.linalg.norm(test_p - reference_p, axis=-1) > tolerance
-
-
-def region_masks(test_valid: NDArray[np.bool_], reference_valid: NDArray[np.bool_], *,
-                 outside_model: NDArray[np.bool_] | None = None,
-                 apart: NDArray[np.bool_] | None = None,
-                 shadow_edge: NDArray[np.bool_] | None = None) -> Regions:
-    """Where errors are measured: the pixels covered in both, split into disjoint regions.
-
-    Silhouette pixels are covered in both images and either differ in coverage from, or
-    touch (8-neighbourhood), a pixel covered in only one. Mismatch pixels are the other
-    pixels covered in both that are ``apart`` (:func:`hits_apart`: the two images show
-    different parts of the surface). Shadow-edge pixels are the others in ``shadow_edge``
-    (:func:`shadow_edges`). Interior pixels are the rest of the pixels covered in both, less
-    ``outside_model`` (e.g. cast shadows, which the reference has and the tested model cannot).
-    """
-    masks = {"test_valid": test_valid, "reference_valid": reference_valid, "outside_model": outside_model,
-             "apart": apart, "shadow_edge": shadow_edge}
-    for name, mask in masks.items():
-        if mask is None:
-            continue
-        if mask.dtype != np.bool_ or mask.ndim != 2:
-            raise ValueError(f"{name} must be a 2-D boolean mask")
-        if mask.shape != test_valid.shape:
-            raise ValueError(f"test_valid and {name} differ in shape: {test_valid.shape} vs {mask.shape}")
-    both = test_valid & reference_valid
-    none = np.zeros_like(both)
-    # within one pixel (8-neighbourhood) of a coverage difference; outside the image counts as none
-    near = ndimage.binary_dilation(test_valid ^ reference_valid, structure=_NEIGHBOURS)
-    silhouette = both & near
-    mismatch = both & ~silhouette & (none if apart is None else apart)
-    edge = both & ~silhouette & ~mismatch & (none if shadow_edge is None else shadow_edge)
-    interior = both & ~silhouette & ~mismatch & ~edge
-    if outside_model is not None:
-        interior &= ~outside_model
-    return Regions(interior, silhouette, mismatch, edge)
+def _data_range(masked_reference: NDArray[np.float64]) -> float:
+    """:func:`ssim`'s default ``L``: max - min of the reference's masked values, or a ValueError if 0."""
+    data_range = float(masked_reference.max() - masked_reference.min())
+    if data_range == 0.0:
+        raise ValueError(
+            "data_range must be > 0, but the reference is constant over "
+            "the mask so the default max - min is 0; pass data_range"
+        )
+    return data_range

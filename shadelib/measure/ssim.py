@@ -19,10 +19,9 @@ import mitsuba as mi
 import numpy as np
 from numpy.typing import NDArray
 
-__all__ = ["K1", "K2", "WINDOW", "Image", "checked_image", "ssim_map"]
+from .checks import Image, checked_image, checked_pixels
 
-#: An ``(H, W, C)`` image: a NumPy array or a Dr.Jit tensor, of floats.
-Image = NDArray[np.floating] | mi.TensorXf | mi.TensorXf64
+__all__ = ["K1", "K2", "WINDOW", "ssim_at", "ssim_map"]
 
 #: Side of the uniform window.
 WINDOW = 7
@@ -68,18 +67,18 @@ def _window_sums(x: mi.Float64, y: mi.Float64, shape: tuple[int, int, int]) -> l
     return sums
 
 
-def _ssim(sums: list[mi.Float64], shape: tuple[int, int, int], data_range: float) -> mi.Float64:
+def _ssim(sums: list[mi.Float64], shape: tuple[int, int, int], data_range: float, i: mi.Int32) -> mi.Float64:
     r"""The SSIM map from the row sums of :func:`_window_sums` (Wang et al. 2004, Eq. 13):
 
     ``S = (2 μx μy + C1)(2 σxy + C2) / ((μx² + μy² + C1)(σx² + σy² + C2))``,
     ``C1 = (K1 L)², C2 = (K2 L)²``, with μ the window means and σ the sample (co)variances
-    ``N / (N - 1) · (mean(uv) - μu μv)`` over the N = 49 pixels of the 7×7 window. From the
+    ``N / (N - 1) · (mean(uv) - μu μv)`` over the N = 49 pixels of the 7×7 window; at the flat
+    entries ``i`` (``(y W + x) C + c``) of the map. From the
     moments of ``p = x + y`` and ``m = x - y``: ``2 μx μy = (μp² - μm²) / 2``,
     ``μx² + μy² = (μp² + μm²) / 2``, ``2 σxy = (σp² - σm²) / 2``, ``σx² + σy² = (σp² + σm²) / 2``.
     """
     height, width, channels = shape
     row = dr.opaque(mi.Int32, width * channels)
-    i = dr.arange(mi.Int32, height * width * channels)
     py = _floor_div(i, dr.opaque(mi.Float64, 1.0 / (width * channels)))
     totals = [mi.Float64(0.0)] * 4
     for d in range(-_R, _R + 1):
@@ -97,24 +96,14 @@ def _ssim(sums: list[mi.Float64], shape: tuple[int, int, int], data_range: float
     return ssim
 
 
-def checked_image(name: str, value: Image, *, channels: int | None = None, min_side: int = 1) -> mi.TensorXf64:
-    """``value`` as an ``(H, W, C)`` float64 tensor, or one ValueError naming ``name``.
-
-    Floats only (integers usually mean 8-bit display-encoded data), finite, ``H, W >= min_side``,
-    ``C = channels`` where given. A Dr.Jit tensor is checked where it lives (no copy to the host).
-    """
-    on_jit = dr.is_tensor_v(value)
-    if not on_jit:
-        value = np.asarray(value)
-    if not (dr.is_float_v(value) if on_jit else np.issubdtype(value.dtype, np.floating)):
-        raise ValueError(f"{name} must be an array of floats, got {dr.type_v(value) if on_jit else value.dtype}")
-    shape = tuple(value.shape)
-    wanted = "C" if channels is None else str(channels)
-    if len(shape) != 3 or min(shape) < 1 or min(shape[:2]) < min_side or channels not in (None, shape[2]):
-        raise ValueError(f"{name} must have shape (H, W, {wanted}) with H, W >= {min_side}, got {shape}")
-    if not (bool(dr.all(dr.isfinite(value.array), axis=None)) if on_jit else np.isfinite(value).all()):
-        raise ValueError(f"{name} must contain only finite values (no NaN or inf)")
-    return mi.TensorXf64(value if on_jit else np.ascontiguousarray(value, dtype=np.float64))
+def _checked_pair(reference: Image, image: Image, data_range: float) -> tuple[mi.TensorXf64, mi.TensorXf64]:
+    x = checked_image("reference", reference, min_side=WINDOW)
+    y = checked_image("image", image, min_side=WINDOW)
+    if x.shape != y.shape:
+        raise ValueError(f"reference and image must have one shape, got {x.shape} and {y.shape}")
+    if not (math.isfinite(data_range) and data_range > 0.0):
+        raise ValueError(f"data_range must be finite and > 0, got {data_range!r}")
+    return x, y
 
 
 def ssim_map(reference: Image, image: Image, data_range: float) -> mi.TensorXf64:
@@ -132,11 +121,18 @@ def ssim_map(reference: Image, image: Image, data_range: float) -> mi.TensorXf64
         ValueError: On non-float or non-finite values, shapes that differ, are not
             ``(H, W, C)`` or are smaller than 7×7, or a bad ``data_range``.
     """
-    x = checked_image("reference", reference, min_side=WINDOW)
-    y = checked_image("image", image, min_side=WINDOW)
-    if x.shape != y.shape:
-        raise ValueError(f"reference and image must have one shape, got {x.shape} and {y.shape}")
-    if not (math.isfinite(data_range) and data_range > 0.0):
-        raise ValueError(f"data_range must be finite and > 0, got {data_range!r}")
+    x, y = _checked_pair(reference, image, data_range)
     sums = _window_sums(x.array, y.array, x.shape)
-    return mi.TensorXf64(_ssim(sums, x.shape, data_range), x.shape)
+    return mi.TensorXf64(_ssim(sums, x.shape, data_range, dr.arange(mi.Int32, dr.width(x.array))), x.shape)
+
+
+def ssim_at(reference: Image, image: Image, data_range: float, pixels: NDArray[np.integer]) -> mi.Float64:
+    """:func:`ssim_map` at the flat pixel indices ``pixels`` (``y W + x``) alone: their ``C`` channels
+    each, pixel by pixel, bit for bit the map's entries there (the vertical pass runs at these pixels
+    only). Errors as :func:`ssim_map`'s, and bad ``pixels`` (:func:`~.checks.checked_pixels`)."""
+    x, y = _checked_pair(reference, image, data_range)
+    channels = x.shape[2]
+    entry = dr.arange(mi.Int32, len(pixels) * channels)
+    k = _floor_div(entry, dr.opaque(mi.Float64, 1.0 / channels))
+    i = dr.gather(mi.Int32, mi.Int32(checked_pixels(pixels, x.shape[:2])), k) * channels + (entry - k * channels)
+    return _ssim(_window_sums(x.array, y.array, x.shape), x.shape, data_range, i)

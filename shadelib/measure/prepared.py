@@ -1,0 +1,175 @@
+"""Many images measured against one reference, with what depends on the reference alone done once.
+
+A sweep compares every method's image with one reference over the same regions. Each one-shot
+function of :mod:`shadelib.measure.metrics` checks, converts and masks that reference again, and
+uploads both images to Dr.Jit once per metric. :class:`PreparedReference` does the reference's
+share once (its masked pixels, its upload, its FLIP filtering, its Lab colours, SSIM's data range);
+:class:`Comparison` checks and uploads one test image once for all its metrics. The values are bit
+for bit the one-shot functions' (the same kernels and NumPy reductions on the same arrays, in the
+same order); FLIP and SSIM run their last pass at the region's pixels only.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from dataclasses import dataclass
+
+import drjit as dr
+import mitsuba as mi
+import numpy as np
+from numpy.typing import NDArray
+
+from ..backend import require_variant
+from .ciede2000 import delta_e_2000, linear_srgb_to_lab
+from .flip import flip_map
+from .metrics import (FlipReference, _check_option, _data_range, _delta_e_stats, _error_stats, _validate_mask,
+                      _validate_rgb, flip_reference)
+from .ssim import ssim_at
+
+__all__ = ["Comparison", "PreparedReference"]
+
+
+@dataclass(frozen=True)
+class _Region:
+    """A region's flat pixel indices (row-major) and the reference's (N, 3) values there."""
+
+    pixels: NDArray[np.intp]
+    reference: NDArray[np.float64]
+
+
+def _rows(image: NDArray[np.float64], pixels: NDArray[np.intp]) -> NDArray[np.float64]:
+    """The (N, 3) values of an (H, W, 3) image at flat ``pixels``: the elements a boolean mask picks."""
+    return image.reshape(-1, 3).take(pixels, axis=0)
+
+
+class PreparedReference:
+    """A reference image and its named regions, checked and converted once.
+
+    Args:
+        reference: (H, W, 3) linear RGB, finite.
+        regions: Named (H, W) bool masks; a region is checked (and must select a pixel) when first used.
+        threshold: The relative error's threshold (:func:`~.metrics.relative_error_map`).
+        exposure: FLIP's display exposure (:func:`~.metrics.flip`).
+
+    Raises:
+        ValueError: As the one-shot metrics do, naming the argument (a region by its name).
+    """
+
+    def __init__(self, reference: NDArray[np.floating], regions: Mapping[str, NDArray[np.bool_]], *,
+                 threshold: float = 1e-3, exposure: float = 1.0) -> None:
+        self.image = _validate_rgb("reference", reference)
+        _check_option("threshold", threshold, allow_zero=True)
+        _check_option("exposure", exposure, allow_zero=False)
+        self.masks, self.threshold, self.exposure = dict(regions), threshold, exposure
+        self._regions: dict[str, _Region] = {}
+        self._lab: dict[str, tuple[mi.Float64, ...]] = {}
+        self._range: dict[str, float] = {}
+        self._flat: mi.Float64 | None = None
+        self._flip: FlipReference | None = None
+
+    @property
+    def shape(self) -> tuple[int, int, int]:
+        return self.image.shape
+
+    def region(self, name: str) -> _Region:
+        """The region ``name``: its pixels and the reference there."""
+        if name not in self._regions:
+            if name not in self.masks:
+                raise ValueError(f"region {name!r}: not one of {sorted(self.masks)}")
+            mask = _validate_mask(self.masks[name], self.shape[:2], name)
+            pixels = np.flatnonzero(mask)
+            self._regions[name] = _Region(pixels, _rows(self.image, pixels))
+        return self._regions[name]
+
+    @property
+    def flat(self) -> mi.Float64:
+        """The reference on Dr.Jit, flat (y, x, channel)."""
+        if self._flat is None:
+            require_variant()
+            self._flat = mi.Float64(self.image.ravel())
+        return self._flat
+
+    @property
+    def flip(self) -> FlipReference:
+        """The reference filtered for FLIP at :attr:`exposure`."""
+        if self._flip is None:
+            self._flip = flip_reference(self.image, exposure=self.exposure)
+        return self._flip
+
+    def lab(self, name: str) -> tuple[mi.Float64, ...]:
+        """The reference's CIELab at the region's pixels."""
+        if name not in self._lab:
+            self._lab[name] = _lab(self.flat, self.region(name).pixels)
+            dr.eval(self._lab[name])
+        return self._lab[name]
+
+    def data_range(self, name: str) -> float:
+        """SSIM's default ``L`` over the region (:func:`~.metrics.ssim`)."""
+        if name not in self._range:
+            self._range[name] = _data_range(self.region(name).reference)
+        return self._range[name]
+
+
+def _lab(flat: mi.Float64, pixels: NDArray[np.intp]) -> tuple[mi.Float64, ...]:
+    return linear_srgb_to_lab(dr.gather(mi.Color3d, flat, mi.UInt32(pixels.astype(np.uint32))))
+
+
+class Comparison:
+    """One test image against a :class:`PreparedReference`: checked and uploaded once.
+
+    Each method is the one-shot metric of :mod:`shadelib.measure.metrics` of the same name over a
+    region of the reference, with the same result.
+    """
+
+    def __init__(self, image: NDArray[np.floating], reference: PreparedReference) -> None:
+        self.image = _validate_rgb("image", image)
+        if self.image.shape != reference.shape:
+            raise ValueError(f"image and reference must have the same shape, "
+                             f"got image {self.image.shape} and reference {reference.shape}")
+        self.reference = reference
+        self._flat: mi.Float64 | None = None
+        self._flip: dict[str, NDArray[np.float32]] = {}
+
+    @property
+    def flat(self) -> mi.Float64:
+        if self._flat is None:
+            require_variant()
+            self._flat = mi.Float64(self.image.ravel())
+        return self._flat
+
+    def _tensor(self, flat: mi.Float64) -> mi.TensorXf64:
+        return mi.TensorXf64(flat, self.image.shape)
+
+    def errors(self, region: str) -> dict[str, float]:
+        """:func:`~.metrics.error_metrics` over ``region``."""
+        r = self.reference.region(region)
+        return _error_stats(_rows(self.image, r.pixels), r.reference, self.reference.threshold)
+
+    def ciede2000(self, region: str) -> dict[str, float]:
+        """:func:`~.metrics.ciede2000` over ``region``."""
+        lab = _lab(self.flat, self.reference.region(region).pixels)
+        return _delta_e_stats(delta_e_2000(self.reference.lab(region), lab).numpy())
+
+    def flip_values(self, region: str) -> NDArray[np.float32]:
+        """The FLIP map of :func:`~.metrics.flip` at the region's pixels (computed once)."""
+        if region not in self._flip:
+            shown = mi.TensorXf(dr.clip(self.flat * self.reference.exposure, 0.0, 1.0), self.image.shape)
+            self._flip[region] = flip_map(self.reference.flip.filtered, shown, linear=True,
+                                          pixels=self.reference.region(region).pixels)
+        return self._flip[region]
+
+    def flip(self, region: str) -> float:
+        """:func:`~.metrics.flip`'s masked mean over ``region``."""
+        return float(self.flip_values(region).astype(np.float64).mean())
+
+    def flip_map(self, region: str) -> NDArray[np.float64]:
+        """:func:`~.metrics.flip`'s (H, W) map inside ``region``, NaN outside it."""
+        out = np.full(self.image.shape[0] * self.image.shape[1], np.nan)
+        out[self.reference.region(region).pixels] = self.flip_values(region)
+        return out.reshape(self.image.shape[:2])
+
+    def ssim(self, region: str) -> float:
+        """:func:`~.metrics.ssim` over ``region`` (its default data range)."""
+        values = ssim_at(self._tensor(self.reference.flat), self._tensor(self.flat),
+                         self.reference.data_range(region), self.reference.region(region).pixels)
+        return float(values.numpy().mean())
