@@ -13,11 +13,10 @@ from experiments.sweep import memory
 @pytest.mark.skipif(not sys.platform.startswith("linux"), reason="glibc's mallopt: Linux only")
 def test_the_thresholds_are_set_on_glibc() -> None:
     try:
-        ctypes.CDLL("libc.so.6").mallopt
-    except (OSError, AttributeError):
-        assert memory.keep_freed_memory() is False  # another C library: left alone
-    else:
-        assert memory.keep_freed_memory() is True
+        glibc = hasattr(ctypes.CDLL("libc.so.6"), "mallopt")
+    except OSError:
+        glibc = False
+    assert memory.keep_freed_memory() is glibc  # another C library: left alone
 
 
 def test_elsewhere_nothing_is_set(monkeypatch) -> None:

@@ -12,7 +12,7 @@ import pytest
 from numpy.typing import NDArray
 from skimage.metrics import structural_similarity
 
-from shadelib.measure.metrics import ciede2000, error_metrics, flip, relative_error_map, ssim
+from shadelib.measure.metrics import ciede2000, error_metrics, flip, relative_error, relative_error_map, ssim
 
 H, W = 32, 32
 
@@ -415,3 +415,17 @@ def test_masked_pixels_are_boolean_indexings_elements_in_its_order() -> None:
     rgb, mask = rng.random((37, 53, 3)), rng.random((37, 53)) < 0.4
     for array in (rgb, rgb[:, ::-1], rgb[..., 1], rgb.astype(np.float32)):
         assert np.array_equal(_masked(array, mask), array[mask])
+
+
+@pytest.mark.parametrize("channels", [1, 3, 5])
+def test_relative_error_is_the_largest_usable_channels_quotient(channels: int) -> None:
+    rng = np.random.default_rng(channels)
+    image, reference = rng.random((2, 40, 30, channels))
+    reference[reference < 0.3] = 0.0  # dark channels, and pixels with no usable channel
+    mask = rng.random((40, 30)) < 0.8
+    got = relative_error(image, reference, 0.1, mask)
+    for (y, x), value in np.ndenumerate(got):
+        usable = [abs(image[y, x, c] - reference[y, x, c]) / reference[y, x, c]
+                  for c in range(channels) if reference[y, x, c] > 0.1]
+        expected = max(usable) if mask[y, x] and usable else np.nan
+        assert value == expected or (np.isnan(value) and np.isnan(expected))

@@ -12,6 +12,7 @@ still influence the result through the filter footprints.
 
 from __future__ import annotations
 
+import functools
 import math
 from typing import NamedTuple
 
@@ -108,7 +109,7 @@ def relative_error(
     threshold: float,
     mask: NDArray[np.bool_] | bool = True,
 ) -> NDArray[np.floating]:
-    """Per-pixel relative error of RGB arrays of shape ``(..., 3)``, unvalidated:
+    """Per-pixel relative error of arrays of shape ``(..., C)`` (RGB: C = 3), unvalidated:
 
     ``rel(p) = max_{c : R_c(p) > threshold} |I_c(p) - R_c(p)| / R_c(p)``
 
@@ -117,11 +118,12 @@ def relative_error(
     :func:`relative_error_map` checks its arguments and calls it.
     """
     # Per channel the same IEEE quotient as a masked division, then -inf where the channel is dark,
-    # and the channel max by two np.maximum (a max along a length-3 axis is ten times slower).
+    # and the channel max by np.maximum channel after channel (a max along a short last axis is ten
+    # times slower).
     with np.errstate(divide="ignore", invalid="ignore"):
         per_channel = np.abs(image - reference) / reference
     per_channel = np.where(reference > threshold, per_channel, -np.inf)
-    rel = np.maximum(np.maximum(per_channel[..., 0], per_channel[..., 1]), per_channel[..., 2])
+    rel = functools.reduce(np.maximum, np.moveaxis(per_channel, -1, 0))
     return np.where(mask & (rel != -np.inf), rel, np.nan)
 
 
