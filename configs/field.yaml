@@ -5,7 +5,7 @@
 # `models` extra.
 name: field
 description: Every method on a short orbit of sphere, torus and bunny, with JOD, for equal-quality speed-ups.
-image: {width: 128, height: 128}
+image: {width: 512, height: 512}       # 128² until issue 22: a call then took 0.03-0.07 ms, mostly overhead
 camera:
   origin: [0.0, 1.2, 3.6]
   target: [0.0, 0.0, 0.0]
@@ -33,9 +33,8 @@ ref: [phong, ground_truth]
 metrics: {jod: true}
 timing: {warmup: 1, repeats: 3}
 images:
-  select:
-    - {scene: torus, k: 2}
+  select:                         # at 512² a frame's files take ~2.5 MB: four methods of the torus
+    - {scene: torus, method: segment, k: 2}
     - {scene: torus, method: phong}
     - {scene: torus, method: checkerboard}
-    - {scene: torus, method: lumvrs, tile_size: 8, variance_cutoff: 0.005}
     - {scene: torus, method: cas, tile_size: 16, sensitivity: 0.5}

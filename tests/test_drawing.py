@@ -1,8 +1,9 @@
-"""experiments.outputs.drawing: figures saved half in a forked child give the files saved one by one,
+"""experiments.outputs.drawing: figures built and saved half in a forked child give the files saved one by one,
 and the child's error is the caller's."""
 
 from __future__ import annotations
 
+import functools
 from pathlib import Path
 
 import numpy as np
@@ -12,16 +13,18 @@ from matplotlib.figure import Figure
 from experiments.outputs import drawing
 
 
-def figures(n: int) -> dict[str, Figure]:
-    out = {}
-    for i in range(n):
-        fig = Figure(figsize=(3.0, 2.0))
-        ax = fig.subplots()
-        ax.plot(np.arange(10), np.arange(10) ** (1 + i / 4))
-        ax.set_yscale("log")
-        ax.set_title(f"figure {i}")
-        out[f"fig{i}"] = fig
-    return out
+def figure(i: int) -> Figure:
+    fig = Figure(figsize=(3.0, 2.0))
+    ax = fig.subplots()
+    ax.plot(np.arange(10), np.arange(10) ** (1 + i / 4))
+    ax.set_yscale("log")
+    ax.set_title(f"figure {i}")
+    return fig
+
+
+def figures(n: int) -> dict[str, functools.partial]:
+    """Plans: each builds its figure when called (in whichever process saves it)."""
+    return {f"fig{i}": functools.partial(figure, i) for i in range(n)}
 
 
 @pytest.mark.parametrize("n", [drawing.MIN_SHARED - 1, 7])
@@ -32,8 +35,8 @@ def test_the_files_are_those_saved_one_by_one(tmp_path: Path, n: int) -> None:
     figs = figures(n)
     paths = drawing.save_figures(figs, shared, dpi=80)
     assert paths == [shared / f"{stem}.png" for stem in figs]
-    for stem, fig in figs.items():
-        fig.savefig(alone / f"{stem}.png", dpi=80)
+    for stem, plan in figs.items():
+        plan().savefig(alone / f"{stem}.png", dpi=80)
         assert (shared / f"{stem}.png").read_bytes() == (alone / f"{stem}.png").read_bytes(), stem
 
 

@@ -153,7 +153,7 @@ def test_a_timed_sweep_writes_the_csvs_the_section_and_the_figure(tmp_path: Path
 def test_the_figure_marks_the_better_direction_and_draws_each_front() -> None:
     df = pd.DataFrame(runs("a", "jod", [(9.8, 1.0), (9.0, 3.0), (8.9, 2.0)])
                       + runs("b", "jod", [(9.6, 1.1), (9.4, 1.6)]))
-    fig = plots.equal_quality(df)["equal_quality_s"]
+    fig = plots.build(plots.equal_quality(df))["equal_quality_s"]
     ax = fig.axes[0]
     assert ax.get_ylabel() == plots.label("jod") and ax.get_yscale() == "linear"
     arrow = next(t for t in ax.texts if t.get_text() == "better")

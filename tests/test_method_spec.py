@@ -12,7 +12,7 @@ import pytest
 import yaml
 
 from experiments import cli
-from experiments.outputs.plots import pareto, variant
+from experiments.outputs.plots import build, pareto, variant
 from experiments.outputs.tables import load_results
 from shadelib.methods import MethodSpec, Param, ShadingResult, methods, register, registry
 from shadelib.methods.baseline import phong
@@ -68,7 +68,7 @@ def test_a_method_registered_in_a_test_runs_through_sweep_table_and_plot(tmp_pat
     assert table.index("| phong") < table.index("| mine") < table.index("| segment")
     assert "sigma" in table.splitlines()[next(i for i, l in enumerate(table.splitlines()) if "| method" in l)]
     assert variant(dim.reset_index().iloc[0]) == "mine σ=0.5"
-    (figure,) = pareto(load_results(out / "results.csv")).values()
+    (figure,) = build(pareto(load_results(out / "results.csv"))).values()
     legend = {t.get_text() for t in figure.legends[0].get_texts()}
     assert {"mine σ=0.5", "mine σ=1", "segment"} <= legend
     assert (out / "plots" / "pareto_phong_both_n20.png").is_file()

@@ -125,7 +125,7 @@ def test_importing_plots_and_report_leaves_the_backend_alone() -> None:
 # --- what the figures show ------------------------------------------------------------------
 
 def test_pareto_figure(df: pd.DataFrame) -> None:
-    (fig,) = plots.pareto(df).values()
+    (fig,) = plots.build(plots.pareto(df)).values()
     fig.draw_without_rendering()
     (ax,) = fig.axes
     ticks = [t.get_text() for t in ax.get_xticklabels() if t.get_text()]
@@ -146,8 +146,8 @@ def test_pareto_figure(df: pd.DataFrame) -> None:
 
 
 def test_pareto_better_arrow_points_up_for_similarity(df: pd.DataFrame) -> None:
-    (low,) = plots.pareto(df, "mean_rel_err").values()
-    (high,) = plots.pareto(df, "ssim").values()
+    (low,) = plots.build(plots.pareto(df, "mean_rel_err")).values()
+    (high,) = plots.build(plots.pareto(df, "ssim")).values()
     arrow = {name: next(t for t in fig.axes[0].texts if t.get_text() == "better")
              for name, fig in (("low", low), ("high", high))}
     assert arrow["low"].xy[1] < arrow["low"].xyann[1] and arrow["high"].xy[1] > arrow["high"].xyann[1]
@@ -155,7 +155,7 @@ def test_pareto_better_arrow_points_up_for_similarity(df: pd.DataFrame) -> None:
 
 
 def test_error_vs_k_integer_ticks_and_scene_labels(df: pd.DataFrame) -> None:
-    (fig,) = plots.error_vs_k(df).values()
+    (fig,) = plots.build(plots.error_vs_k(df)).values()
     fig.draw_without_rendering()
     ax = fig.axes[0]
     ticks = [t for t in ax.get_xticks() if ax.get_xlim()[0] <= t <= ax.get_xlim()[1]]
@@ -186,14 +186,14 @@ def test_a_method_keeps_its_colour_in_every_plot(df: pd.DataFrame) -> None:
     others' colours must not move between the two reference's figures, nor between plot kinds."""
     method_of = {plots.variant(row): row["method"] for _, row in df.iterrows()} | {m: m for m in df["method"]}
     both = pd.concat([df, df.assign(ref="truth")], ignore_index=True)
-    figures = plots.pareto(both)
+    figures = plots.build(plots.pareto(both))
     against_phong, against_truth = (_legend_colours(figures[f"pareto_{ref}_both_n10"]) for ref in ("phong", "truth"))
     assert "phong" in against_truth and "phong" not in against_phong
     assert {v: c for v, c in against_truth.items() if v != "phong"} == against_phong
     assert len(set(against_truth.values())) == len(against_truth)  # flat, phong, segment, dichotomy: four colours
-    lines = {**against_truth, **{label.split(": ")[1]: colour for fig in plots.error_vs_k(df).values()
+    lines = {**against_truth, **{label.split(": ")[1]: colour for fig in plots.build(plots.error_vs_k(df)).values()
                                  for label, colour in _legend_colours(fig).items()}}
-    for fig in [*plots.error_vs_density(df).values(), *plots.equal_quality(df).values()]:
+    for fig in [*plots.build(plots.error_vs_density(df)).values(), *plots.build(plots.equal_quality(df)).values()]:
         lines |= {label.split(" k=")[0]: colour for label, colour in _legend_colours(fig).items()}
     assert {v: matplotlib.colors.to_rgb(plots.method_colour(method_of[v])) for v in lines} == lines
 
@@ -320,7 +320,7 @@ def test_fixed_layout_keeps_panels_inside_apart_and_left_of_the_legend(df: pd.Da
     makers = {"pareto": plots.pareto, "k": plots.error_vs_k, "density": plots.error_vs_density,
               "strip": lambda frame: plots.strip(frame, images=out / "images", warn=False),
               "equal_quality": plots.equal_quality}
-    figures = makers[kind](df)
+    figures = plots.build(makers[kind](df))
     assert figures
     for fig in figures.values():
         assert fig.get_layout_engine() is None  # laid out once: savefig draws the figure once

@@ -1,8 +1,9 @@
-"""Saving many figures at once, half of them in a forked copy of this process.
+"""Building and saving many figures at once, half of them in a forked copy of this process.
 
-matplotlib draws on one core; a sweep's plots (11 for the quick sweep, 0.4 s each) are drawn when
-nothing else runs. On Linux a forked child, which has the figures already, draws every other one
-while this process draws the rest. The child only draws and writes PNGs: it touches no Dr.Jit state
+matplotlib draws on one core; a sweep's plots (11 for the quick sweep, 0.1-0.4 s to build and
+0.1-0.5 s to save each) are drawn when nothing else runs. On Linux a forked child, which has the
+plans already (the data of each figure and the function that builds it), builds and saves every
+other one while this process does the rest. The child only draws and writes PNGs: it touches no Dr.Jit state
 and ends with ``os._exit`` (multiprocessing's), so no exit handler of this process runs twice.
 Its first error (a full disk) is raised here; an interruption stops both. Elsewhere, or for a few
 figures, they are saved one after the other.
@@ -16,6 +17,8 @@ import sys
 import warnings
 from pathlib import Path
 
+from collections.abc import Callable
+
 from matplotlib.figure import Figure
 
 #: Fewer figures than this are saved here alone (a fork costs more than it saves).
@@ -26,9 +29,9 @@ CHILD_TIMEOUT_S, CHILD_TIMEOUT_S_PER_FIGURE = 60.0, 10.0
 log = logging.getLogger(__name__)
 
 
-def save_figures(figures: dict[str, Figure], out: Path, *, dpi: float) -> list[Path]:
-    """Each figure as ``out/<stem>.png``; the paths, in the figures' order."""
-    jobs = [(fig, out / f"{stem}.png") for stem, fig in figures.items()]
+def save_figures(plans: dict[str, Callable[[], Figure]], out: Path, *, dpi: float) -> list[Path]:
+    """Each plan's figure, built, as ``out/<stem>.png``; the paths, in the plans' order."""
+    jobs = [(plan, out / f"{stem}.png") for stem, plan in plans.items()]
     if len(jobs) < MIN_SHARED or sys.platform != "linux":
         _save(jobs, dpi)
         return [path for _, path in jobs]
@@ -65,12 +68,12 @@ def save_figures(figures: dict[str, Figure], out: Path, *, dpi: float) -> list[P
     return [path for _, path in jobs]
 
 
-def _save(jobs: list[tuple[Figure, Path]], dpi: float) -> None:
-    for fig, path in jobs:
-        fig.savefig(path, dpi=dpi)
+def _save(jobs: list[tuple[Callable[[], Figure], Path]], dpi: float) -> None:
+    for plan, path in jobs:
+        plan().savefig(path, dpi=dpi)
 
 
-def _save_in_child(jobs: list[tuple[Figure, Path]], dpi: float, sender) -> None:
+def _save_in_child(jobs: list[tuple[Callable[[], Figure], Path]], dpi: float, sender) -> None:
     """The child's share; sends None, or the exception that stopped it."""
     try:
         _save(jobs, dpi)

@@ -1,10 +1,13 @@
-"""Quality-versus-speed plots from a ``results.csv``: each function returns matplotlib Figures by
-file stem, :func:`write_plots` saves them as PNG."""
+"""Quality-versus-speed plots from a ``results.csv``: each function returns its figures by file stem as
+plans (:data:`Plan`: called, one builds its matplotlib Figure; :func:`build` builds them all), so that
+:func:`write_plots` can build and save them as PNG in two processes."""
 
 from __future__ import annotations
 
+import functools
 import logging
 import zlib
+from collections.abc import Callable
 from pathlib import Path
 
 import matplotlib
@@ -20,6 +23,9 @@ from .drawing import save_figures
 from .tables import AXIS_DEFAULTS, method_order
 
 log = logging.getLogger(__name__)
+
+#: A figure still to be built: called, it draws nothing yet and returns the laid-out Figure.
+Plan = Callable[[], Figure]
 
 KINDS = ("pareto", "k", "density", "strip", "equal_quality")
 METRIC_LABELS = {
@@ -47,6 +53,11 @@ DPI = 110
 #: Inches: tick and axis labels at the left (and between panels with their own y label) and below;
 #: between panels that share their y axis; around everything.
 LABELS_LEFT, LABELS_BELOW, GAP, PAD = 0.8, 0.6, 0.25, 0.1
+
+
+def build(plans: dict[str, Plan]) -> dict[str, Figure]:
+    """Each plan's Figure, by file stem."""
+    return {stem: plan() for stem, plan in plans.items()}
 
 
 def fixed_layout(fig: Figure) -> Figure:
@@ -224,77 +235,83 @@ def _pareto_panel(ax, rows: pd.DataFrame, metric: str, styles: dict, densities: 
     ax.set_xlabel("speed-up over per-pixel Phong (kernel time; bars: min–max of repeats)", fontsize=8)
 
 
-def pareto(df: pd.DataFrame, metric: str = "mean_rel_err") -> dict[str, Figure]:
+def pareto(df: pd.DataFrame, metric: str = "mean_rel_err") -> dict[str, Plan]:
     """Error against speed-up over per-pixel Phong: one figure per reference, component and n,
     one panel per scene; colour = method, marker = mesh density, numbers = k (lines join the
     values of k of one method and density)."""
-    figures: dict[str, Figure] = {}
+    plans: dict[str, Plan] = {}
     if "speedup" not in df or df["speedup"].isna().all():
-        return figures
+        return plans
     for title, stem, part in _slices(_prepare(df)):
         part = part[part[metric].notna() & part["speedup"].notna()]
-        scenes = sorted(part["scene"].unique())
-        if not scenes:
-            continue
-        variants = sorted(part["variant"].unique())
-        densities = sorted(part["density"].dropna().unique())
-        styles = _line_styles(part, "variant")
-        fig = Figure(figsize=(4.8 * len(scenes) + 2.0, 4.4))
-        axes = fig.subplots(1, len(scenes), squeeze=False, sharey=True)[0]
-        for ax, scene in zip(axes, scenes):
-            _pareto_panel(ax, part[part["scene"] == scene], metric, styles, densities)
-            ax.set_title(f"{scene}: colour = method, marker = mesh density, numbers = k", fontsize=8)
-        axes[0].set_ylabel(label(metric))
-        handles = [Line2D([], [], **styles[v], lw=1, label=v) for v in variants]
-        handles += [Line2D([], [], color="0.4", marker=MARKERS[i % len(MARKERS)], ls="", label=f"density {d:g}")
-                    for i, d in enumerate(densities)]
-        fig.legend(handles=handles, loc="outside right upper", fontsize=7)
-        fig.suptitle(f"error vs speed-up ({title})", fontsize=9)
-        figures[f"pareto_{stem}"] = fixed_layout(fig)
-    return figures
+        if len(part):
+            plans[f"pareto_{stem}"] = functools.partial(_pareto_figure, part, metric, title)
+    return plans
 
 
-def error_vs_k(df: pd.DataFrame, metric: str = "mean_rel_err") -> dict[str, Figure]:
+def _pareto_figure(part: pd.DataFrame, metric: str, title: str) -> Figure:
+    scenes = sorted(part["scene"].unique())
+    variants = sorted(part["variant"].unique())
+    densities = sorted(part["density"].dropna().unique())
+    styles = _line_styles(part, "variant")
+    fig = Figure(figsize=(4.8 * len(scenes) + 2.0, 4.4))
+    axes = fig.subplots(1, len(scenes), squeeze=False, sharey=True)[0]
+    for ax, scene in zip(axes, scenes):
+        _pareto_panel(ax, part[part["scene"] == scene], metric, styles, densities)
+        ax.set_title(f"{scene}: colour = method, marker = mesh density, numbers = k", fontsize=8)
+    axes[0].set_ylabel(label(metric))
+    handles = [Line2D([], [], **styles[v], lw=1, label=v) for v in variants]
+    handles += [Line2D([], [], color="0.4", marker=MARKERS[i % len(MARKERS)], ls="", label=f"density {d:g}")
+                for i, d in enumerate(densities)]
+    fig.legend(handles=handles, loc="outside right upper", fontsize=7)
+    fig.suptitle(f"error vs speed-up ({title})", fontsize=9)
+    return fixed_layout(fig)
+
+
+def error_vs_k(df: pd.DataFrame, metric: str = "mean_rel_err") -> dict[str, Plan]:
     """Error against segment exponent k for the combined methods, one line per scene, density and method."""
-    figures: dict[str, Figure] = {}
-    df = _prepare(df[df["k"].notna()])
-    for title, stem, part in _slices(df):
-        fig = Figure(figsize=(6.6, 4.5))
-        ax = fig.subplots()
-        styles = _line_styles(part, "variant")
-        for i, ((scene, density), place) in enumerate(part.groupby(["scene", "density"], dropna=False, sort=True)):
-            where = scene + (f" d={density:g}" if pd.notna(density) else "")
-            for name, sub in place.groupby("variant", sort=True):  # colour: method; marker: scene and density
-                sub = sub.sort_values("k")
-                ax.plot(sub["k"], sub[metric], marker=MARKERS[i % len(MARKERS)], **styles[name],
-                        label=f"{where}: {name}", ms=4)
-        ax.xaxis.set_major_locator(MaxNLocator(integer=True))
-        figures[f"error_vs_k_{stem}"] = _finish(fig, ax, f"error vs k ({title})", "k (segments of 2^k pixels)",
-                                                metric, part[metric])
-    return figures
+    return {f"error_vs_k_{stem}": functools.partial(_k_figure, part, metric, title)
+            for title, stem, part in _slices(_prepare(df[df["k"].notna()]))}
 
 
-def error_vs_density(df: pd.DataFrame, metric: str = "mean_rel_err") -> dict[str, Figure]:
+def _k_figure(part: pd.DataFrame, metric: str, title: str) -> Figure:
+    fig = Figure(figsize=(6.6, 4.5))
+    ax = fig.subplots()
+    styles = _line_styles(part, "variant")
+    for i, ((scene, density), place) in enumerate(part.groupby(["scene", "density"], dropna=False, sort=True)):
+        where = scene + (f" d={density:g}" if pd.notna(density) else "")
+        for name, sub in place.groupby("variant", sort=True):  # colour: method; marker: scene and density
+            sub = sub.sort_values("k")
+            ax.plot(sub["k"], sub[metric], marker=MARKERS[i % len(MARKERS)], **styles[name],
+                    label=f"{where}: {name}", ms=4)
+    ax.xaxis.set_major_locator(MaxNLocator(integer=True))
+    return _finish(fig, ax, f"error vs k ({title})", "k (segments of 2^k pixels)", metric, part[metric])
+
+
+def error_vs_density(df: pd.DataFrame, metric: str = "mean_rel_err") -> dict[str, Plan]:
     """Error against triangle count, one line per method (and k); only for scenes swept over
     two or more densities."""
-    figures: dict[str, Figure] = {}
+    plans: dict[str, Plan] = {}
     df = _prepare(df)
     df["line"] = [r["variant"] + (f" k={int(r['k'])}" if pd.notna(r["k"]) else "") for _, r in df.iterrows()]
     for title, stem, part in _slices(df):
         for scene, sub_scene in part.groupby("scene", sort=True):
-            if sub_scene["triangles"].nunique() < 2:
-                continue
-            fig = Figure(figsize=(6.6, 4.5))
-            ax = fig.subplots()
-            styles = _line_styles(sub_scene, "line")
-            for name, sub in sub_scene.groupby("line", sort=True):
-                sub = sub.sort_values("triangles")
-                ax.plot(sub["triangles"], sub[metric], marker="o", **styles[name], label=name, ms=4)
-            ax.set_xscale("log")
-            ax.xaxis.set_major_formatter(FuncFormatter(lambda v, _: f"{v:g}"))
-            figures[f"error_vs_density_{scene}_{stem}"] = _finish(
-                fig, ax, f"error vs mesh density, {scene} ({title})", "triangles", metric, sub_scene[metric])
-    return figures
+            if sub_scene["triangles"].nunique() >= 2:
+                plans[f"error_vs_density_{scene}_{stem}"] = functools.partial(_density_figure, sub_scene, metric,
+                                                                              f"{scene} ({title})")
+    return plans
+
+
+def _density_figure(rows: pd.DataFrame, metric: str, title: str) -> Figure:
+    fig = Figure(figsize=(6.6, 4.5))
+    ax = fig.subplots()
+    styles = _line_styles(rows, "line")
+    for name, sub in rows.groupby("line", sort=True):
+        sub = sub.sort_values("triangles")
+        ax.plot(sub["triangles"], sub[metric], marker="o", **styles[name], label=name, ms=4)
+    ax.set_xscale("log")
+    ax.xaxis.set_major_formatter(FuncFormatter(lambda v, _: f"{v:g}"))
+    return _finish(fig, ax, f"error vs mesh density, {title}", "triangles", metric, rows[metric])
 
 
 def image_rows(df: pd.DataFrame, images: Path | None) -> pd.DataFrame:
@@ -306,41 +323,50 @@ def image_rows(df: pd.DataFrame, images: Path | None) -> pd.DataFrame:
 
 
 def strip(df: pd.DataFrame, metric: str = "mean_rel_err", *, images: Path | None = None,
-          exposure: float = 1.0, warn: bool = True) -> dict[str, Figure]:
+          exposure: float = 1.0, warn: bool = True) -> dict[str, Plan]:
     """The saved images of one scene side by side (times ``exposure``), each titled with its error.
 
-    Reads ``<images>/<stem>.exr``; one strip per reference, scene, density, n, component, shadows and terminator, in
-    the methods' table order. With ``warn``, logs one warning if any shown image clips.
+    Reads ``<images>/<stem>.exr`` (here, not when the figures are built); one strip per reference,
+    scene, density, n, component, shadows and terminator, in the methods' table order. With
+    ``warn``, logs one warning if any shown image clips.
     """
     from shadelib.measure import io
 
-    figures: dict[str, Figure] = {}
+    plans: dict[str, Plan] = {}
     clipped = 0.0
     df = _with_axes(_prepare(image_rows(df, images)))
     keys = ["ref", "scene", "density", "n", "component", "shadows", "terminator"]
     for key, part in df.groupby(keys, dropna=False, sort=True):
         part = part.assign(order=part["method"].map(method_order)).sort_values(["order", "k"])
         part = part.drop_duplicates("image")
-        fig = Figure(figsize=(2.4 * len(part), 3.0))
-        axes = fig.subplots(1, len(part), squeeze=False)[0]
-        for ax, (_, row) in zip(axes, part.iterrows()):
-            channels = io.read_exr(images / f"{row['image']}.exr")
+        shown = []
+        for stem in part["image"]:
+            channels = io.read_exr(images / f"{stem}.exr")
             rgb = np.stack([channels[c] for c in "RGB"], axis=-1) * exposure
             clipped = max(clipped, io.clipped_fraction(rgb))
-            ax.imshow(io.srgb_encode(rgb))
-            name = row["variant"] + (f" k={int(row['k'])}" if pd.notna(row["k"]) else "")
-            ax.set_title(f"{name}\n{label(metric).replace('relative', 'rel.')}: {row[metric]:.3g}", fontsize=7)
-            ax.set_axis_off()
+            shown.append(io.srgb_encode(rgb))
         ref, scene, density, n, component, shadows, terminator = key
         title, suffix = visibility_label(shadows, terminator)
         where = scene + (f" density {density:g}" if pd.notna(density) else "") + f", n={n:g}, {component}{title}"
-        fig.suptitle(f"{where} (errors against {ref}; exposure {exposure:g})", fontsize=8)
         stem = (f"strip_{scene}" + (f"_d{density:g}" if pd.notna(density) else "") + f"_n{n:g}_{component}_{ref}"
                 + suffix)
-        figures[stem] = fixed_layout(fig)
+        plans[stem] = functools.partial(_strip_figure, part, shown, metric,
+                                        f"{where} (errors against {ref}; exposure {exposure:g})")
     if warn and clipped > 0:
         log.warning(f"strip: up to {clipped:.1%} of lit pixels clip at exposure {exposure:g}; lower --exposure")
-    return figures
+    return plans
+
+
+def _strip_figure(rows: pd.DataFrame, shown: list[np.ndarray], metric: str, title: str) -> Figure:
+    fig = Figure(figsize=(2.4 * len(rows), 3.0))
+    axes = fig.subplots(1, len(rows), squeeze=False)[0]
+    for ax, (_, row), image in zip(axes, rows.iterrows(), shown):
+        ax.imshow(image)
+        name = row["variant"] + (f" k={int(row['k'])}" if pd.notna(row["k"]) else "")
+        ax.set_title(f"{name}\n{label(metric).replace('relative', 'rel.')}: {row[metric]:.3g}", fontsize=7)
+        ax.set_axis_off()
+    fig.suptitle(title, fontsize=8)
+    return fixed_layout(fig)
 
 
 def _front_panel(ax, rows: pd.DataFrame, metric: str, colours: dict) -> None:
@@ -362,36 +388,41 @@ def _front_panel(ax, rows: pd.DataFrame, metric: str, colours: dict) -> None:
     ax.set_ylabel(label(metric), fontsize=8)
 
 
-def equal_quality(df: pd.DataFrame) -> dict[str, Figure]:
+def equal_quality(df: pd.DataFrame) -> dict[str, Plan]:
     """Every method's quality/speed curve on one figure per scene and context (the context columns
     that vary in the sweep), one panel per quality metric: the curves that ``equal_quality.csv``
     is read off (see :mod:`experiments.outputs.equal_quality`), the levels dotted."""
-    figures: dict[str, Figure] = {}
+    plans: dict[str, Plan] = {}
     if not eq.applicable(df):
-        return figures
+        return plans
     df = df[pd.to_numeric(df["speedup"], errors="coerce") > 0]
     metrics = eq.metrics_of(df)
     context = [c for c in eq.context_of(df) if df[c].nunique(dropna=False) > 1]
     methods = eq.method_order(df["method"].unique())
-    colours = {m: method_colour(m) for m in methods}
     for key, part in df.groupby(["scene", *context], sort=True, dropna=False):
         key = key if isinstance(key, tuple) else (key,)
-        fig = Figure(figsize=(4.2 * len(metrics) + 1.8, 4.0))
-        for ax, metric in zip(fig.subplots(1, len(metrics), squeeze=False)[0], metrics):
-            _front_panel(ax, part[part[metric].notna()], metric, colours)
-        drawn = {m for m, sub in part.groupby("method")
-                 if any(np.isfinite(eq.to_axis(sub[c], c)).any() for c in metrics)}
-        shown = [m for m in methods if m in drawn]
-        handles = [Line2D([], [], color=colours[m], lw=1, label=m) for m in shown]
-        handles += [Line2D([], [], color="0.4", ls=ls, label=name) for ls, name in (("-", "amortized"),
-                                                                                 ("--", "per frame"))]
-        fig.legend(handles=handles, loc="outside right upper", fontsize=7)
         where = ", ".join(f"{a}={v:g}" if isinstance(v, float) else f"{a}={v}" for a, v in zip(context, key[1:]))
-        fig.suptitle(f"{key[0]}: quality vs speed-up, Pareto fronts{f' ({where})' if where else ''}", fontsize=9)
         stem = "_".join([key[0], *(f"{a}{v:g}" if isinstance(v, float) else f"{a}{v}"
                                    for a, v in zip(context, key[1:]))])
-        figures[f"equal_quality_{stem}"] = fixed_layout(fig)
-    return figures
+        plans[f"equal_quality_{stem}"] = functools.partial(
+            _fronts_figure, part, metrics, methods,
+            f"{key[0]}: quality vs speed-up, Pareto fronts{f' ({where})' if where else ''}")
+    return plans
+
+
+def _fronts_figure(part: pd.DataFrame, metrics: list[str], methods: list[str], title: str) -> Figure:
+    colours = {m: method_colour(m) for m in methods}
+    fig = Figure(figsize=(4.2 * len(metrics) + 1.8, 4.0))
+    for ax, metric in zip(fig.subplots(1, len(metrics), squeeze=False)[0], metrics):
+        _front_panel(ax, part[part[metric].notna()], metric, colours)
+    drawn = {m for m, sub in part.groupby("method")
+             if any(np.isfinite(eq.to_axis(sub[c], c)).any() for c in metrics)}
+    handles = [Line2D([], [], color=colours[m], lw=1, label=m) for m in methods if m in drawn]
+    handles += [Line2D([], [], color="0.4", ls=ls, label=name) for ls, name in (("-", "amortized"),
+                                                                             ("--", "per frame"))]
+    fig.legend(handles=handles, loc="outside right upper", fontsize=7)
+    fig.suptitle(title, fontsize=9)
+    return fixed_layout(fig)
 
 
 def write_plots(df: pd.DataFrame, out: Path, *, kinds: tuple[str, ...] = KINDS, metric: str = "mean_rel_err",
@@ -407,9 +438,9 @@ def write_plots(df: pd.DataFrame, out: Path, *, kinds: tuple[str, ...] = KINDS, 
         raise ValueError(f"--exposure {exposure:g}: must be > 0")
     makers = {"pareto": pareto, "k": error_vs_k, "density": error_vs_density,
               "equal_quality": lambda frame, _metric: equal_quality(frame)}
-    figures: dict[str, Figure] = {}
+    plans: dict[str, Plan] = {}
     for kind in kinds:
-        figures.update(strip(df, metric, images=images, exposure=exposure, warn=warn) if kind == "strip"
-                       else makers[kind](df, metric))
+        plans.update(strip(df, metric, images=images, exposure=exposure, warn=warn) if kind == "strip"
+                     else makers[kind](df, metric))
     out.mkdir(parents=True, exist_ok=True)
-    return save_figures(figures, out, dpi=DPI)
+    return save_figures(plans, out, dpi=DPI)
