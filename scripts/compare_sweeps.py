@@ -18,6 +18,7 @@ agrees, 1 when a column differs, 2 for files that cannot be compared.
 from __future__ import annotations
 
 import argparse
+import json
 import sys
 from pathlib import Path
 
@@ -42,7 +43,16 @@ def read(path: Path) -> pd.DataFrame:
         raise ValueError(f"{path}: no column {', '.join(missing)}: not a shadelab results.csv")
     if df.duplicated(KEY).any():
         raise ValueError(f"{path}: a run_id and ref appear twice")
+    if "method_stats" in df:
+        df["method_stats"] = df["method_stats"].map(_untimed)
     return df.set_index(KEY).sort_index()
+
+
+def _untimed(stats: str) -> str:
+    """A ``method_stats`` cell without its wall times (keys ending in ``_ms``, timings like ``time_ms``)."""
+    if not stats:
+        return stats
+    return json.dumps({k: v for k, v in json.loads(stats).items() if not k.endswith("_ms")}, sort_keys=True)
 
 
 def numbers(column: pd.Series) -> np.ndarray | None:
@@ -102,6 +112,8 @@ def main(argv: list[str] | None = None) -> int:
     problems = compare(old, new, args.tol)
     for line in problems:
         print(line)
+    # columns a newer sweep adds (a later feature's) are listed, not counted as differences
+    problems = [line for line in problems if not line.startswith("columns only in the second")]
     compared = len(old.columns.intersection(new.columns).difference(VARIABLE))
     print(f"{len(old.index.intersection(new.index))} rows, {compared} columns compared: "
           + (f"{len(problems)} differences" if problems else "the same"))

@@ -28,7 +28,7 @@ import numpy as np
 
 import shadelib as sl
 from shadelib.measure import machine, timing, vdp
-from shadelib.measure.prepared import Comparison
+from shadelib.measure.prepared import Comparison, PreparedReference
 from shadelib.render import temporal
 from shadelib.methods import frame_spans, get_method
 
@@ -320,12 +320,18 @@ class GroupWorker:
                                       lights=self.lights, material=material, component=run.component,
                                       shadows=run.shadows, terminator=run.terminator, **params)
 
+    def _prepared(self, ref: Reference) -> PreparedReference:
+        """``ref`` prepared for :meth:`_errors` (its regions with pixels, and what the perceptual metrics need)."""
+        regions = tuple(name for name in ("interior", "silhouette", "shadow_edge") if getattr(ref, name).any())
+        return ref.prepared(self.cfg.threshold, self.cfg.metrics.flip_exposure).ready(
+            regions, "interior" if self.cfg.metrics.perceptual else None)
+
     def _errors(self, image: np.ndarray, ref: Reference, *, jod: bool = True) -> tuple[dict, Comparison]:
         """Error columns against one reference: interior pixels, silhouette separately; the
         mismatch pixels (the two show different parts of the surface) are counted only; with
         shadows, the shadowed pixels are counted and the shadow edges measured apart. With them the
         comparison, which holds the FLIP values ``flip_mean`` averages for the saved map."""
-        compared = Comparison(image, ref.prepared(self.cfg.threshold, self.cfg.metrics.flip_exposure))
+        compared = Comparison(image, self._prepared(ref))
         errors = compared.errors("interior")
         out = {k: v for k, v in errors.items() if k != "n_pixels"}
         out.update(interior_px=errors["n_pixels"], silhouette_px=int(ref.silhouette.sum()),
@@ -397,9 +403,11 @@ class GroupWorker:
         """One frame's rows, one per reference (and its images, where ``images.select`` picks it;
         ``index``: the frame's number on a path, which names its files), and its image."""
         gb, spans = frame.gb, frame.spans
-        with self.clock("references"):
+        with self.clock("references"):  # each reference built, and prepared for the metrics, once
             refs = {name: frame.references.get(name, run.n, run.component, run.shadows, run.terminator)
                     for name in self.cfg.ref}
+            for ref in refs.values():
+                self._prepared(ref)
         shade = self._shader(gb, spans, run.method, run, params)
         with self._quiet(), self.clock("shading"):
             result, first = timing.measure(shade, counter=self.counter)

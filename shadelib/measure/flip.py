@@ -51,7 +51,7 @@ from numpy.typing import NDArray
 from ..backend import require_variant
 from .checks import checked_pixels
 
-__all__ = ["DEFAULT_PPD", "Filtered", "flip_map", "pixels_per_degree", "prepare_reference"]
+__all__ = ["DEFAULT_PPD", "Filtered", "flip_map", "flip_values", "pixels_per_degree", "prepare_reference"]
 
 
 def pixels_per_degree(distance_m: float, resolution_px: float, width_m: float) -> float:
@@ -365,6 +365,13 @@ def flip_map(reference_srgb: NDArray[np.floating] | mi.TensorXf | Filtered,
     if not isinstance(reference, Filtered):
         reference = _filtered(reference, ppd, linear)
         dr.eval(reference.planes)
-    planes = reference.planes if index is None else tuple(dr.gather(mi.Float, p, index) for p in reference.planes)
-    values = _error_map(planes, _filtered(test, ppd, linear, index).planes).numpy()
+    values = flip_values(reference, test, index).numpy()
     return values.reshape(shape) if index is None else values
+
+
+def flip_values(reference: Filtered, test: mi.TensorXf, pixels: mi.UInt32 | None = None) -> mi.Float:
+    """:func:`flip_map`'s values (at ``pixels``, else everywhere, row-major) on Dr.Jit, its arguments
+    unchecked: for a caller that has checked them once (``test`` an (H, W, 3) tensor in [0, 1]
+    of the reference's shape, ``pixels`` indices into it; ppd and linear the reference's)."""
+    planes = reference.planes if pixels is None else tuple(dr.gather(mi.Float, p, pixels) for p in reference.planes)
+    return _error_map(planes, _filtered(test, reference.ppd, reference.linear, pixels).planes)

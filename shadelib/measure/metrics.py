@@ -69,6 +69,11 @@ def _validate_mask(mask: NDArray[np.bool_], shape: tuple[int, ...], name: str = 
 
 def _validate_rgb(name: str, value: NDArray[np.floating]) -> NDArray[np.float64]:
     """``value`` as a float64 (H, W, 3) array of finite linear RGB, or a ValueError naming ``name``."""
+    return _checked_rgb(name, value).astype(np.float64, copy=False)
+
+
+def _checked_rgb(name: str, value: NDArray[np.floating]) -> NDArray[np.floating]:
+    """``value`` as an (H, W, 3) array of finite linear RGB in its own float type, or a ValueError naming ``name``."""
     array = np.asarray(value)
     # Integer arrays usually mean 8-bit display-encoded data, not linear RGB.
     if not np.issubdtype(array.dtype, np.floating):
@@ -80,13 +85,12 @@ def _validate_rgb(name: str, value: NDArray[np.floating]) -> NDArray[np.float64]
         raise ValueError(
             f"{name} must have shape (H, W, 3), got {array.shape}"
         )
-    n_bad = int(np.count_nonzero(~np.isfinite(array)))
-    if n_bad:
+    if not np.isfinite(array).all():
         raise ValueError(
             f"{name} must contain only finite values (no NaN or inf), "
-            f"found {n_bad} non-finite entries"
+            f"found {int(np.count_nonzero(~np.isfinite(array)))} non-finite entries"
         )
-    return array.astype(np.float64, copy=False)
+    return array
 
 
 def _masked(array: NDArray, mask: NDArray[np.bool_]) -> NDArray:

@@ -21,25 +21,27 @@ from numpy.typing import NDArray
 
 from ..backend import require_variant
 from .ciede2000 import delta_e_2000, linear_srgb_to_lab
-from .flip import flip_map
-from .metrics import (FlipReference, _check_option, _data_range, _delta_e_stats, _error_stats, _validate_mask,
-                      _validate_rgb, flip_reference)
-from .ssim import ssim_at
+from .flip import flip_values
+from .metrics import (FlipReference, _check_option, _checked_rgb, _data_range, _delta_e_stats, _error_stats,
+                      _validate_mask, _validate_rgb, flip_reference)
+from .ssim import ssim_values
 
 __all__ = ["Comparison", "PreparedReference"]
 
 
 @dataclass(frozen=True)
 class _Region:
-    """A region's flat pixel indices (row-major) and the reference's (N, 3) values there."""
+    """A region's flat pixel indices (row-major; also on Dr.Jit) and the reference's (N, 3) values there."""
 
     pixels: NDArray[np.intp]
+    index: mi.UInt32
     reference: NDArray[np.float64]
 
 
-def _rows(image: NDArray[np.float64], pixels: NDArray[np.intp]) -> NDArray[np.float64]:
-    """The (N, 3) values of an (H, W, 3) image at flat ``pixels``: the elements a boolean mask picks."""
-    return image.reshape(-1, 3).take(pixels, axis=0)
+def _rows(image: NDArray[np.floating], pixels: NDArray[np.intp]) -> NDArray[np.float64]:
+    """The (N, 3) values of an (H, W, 3) image at flat ``pixels`` in float64: the elements a boolean
+    mask picks (converted after the pick: the same values, a fraction of the work)."""
+    return image.reshape(-1, 3).take(pixels, axis=0).astype(np.float64, copy=False)
 
 
 class PreparedReference:
@@ -78,7 +80,8 @@ class PreparedReference:
                 raise ValueError(f"region {name!r}: not one of {sorted(self.masks)}")
             mask = _validate_mask(self.masks[name], self.shape[:2], name)
             pixels = np.flatnonzero(mask)
-            self._regions[name] = _Region(pixels, _rows(self.image, pixels))
+            require_variant()
+            self._regions[name] = _Region(pixels, mi.UInt32(pixels.astype(np.uint32)), _rows(self.image, pixels))
         return self._regions[name]
 
     @property
@@ -99,9 +102,20 @@ class PreparedReference:
     def lab(self, name: str) -> tuple[mi.Float64, ...]:
         """The reference's CIELab at the region's pixels."""
         if name not in self._lab:
-            self._lab[name] = _lab(self.flat, self.region(name).pixels)
+            self._lab[name] = _lab(self.flat, self.region(name).index)
             dr.eval(self._lab[name])
         return self._lab[name]
+
+    def ready(self, regions: tuple[str, ...], perceptual: str | None = None) -> PreparedReference:
+        """Itself, with the share of each metric of ``regions`` (and of the perceptual metrics over the
+        region ``perceptual``) done now rather than on first use: for a caller that times it apart."""
+        for name in regions:
+            self.region(name)
+        if perceptual is not None:
+            self.lab(perceptual)
+            self.data_range(perceptual)
+            dr.eval(self.flip.filtered.planes)
+        return self
 
     def data_range(self, name: str) -> float:
         """SSIM's default ``L`` over the region (:func:`~.metrics.ssim`)."""
@@ -110,8 +124,8 @@ class PreparedReference:
         return self._range[name]
 
 
-def _lab(flat: mi.Float64, pixels: NDArray[np.intp]) -> tuple[mi.Float64, ...]:
-    return linear_srgb_to_lab(dr.gather(mi.Color3d, flat, mi.UInt32(pixels.astype(np.uint32))))
+def _lab(flat: mi.Float64, index: mi.UInt32) -> tuple[mi.Float64, ...]:
+    return linear_srgb_to_lab(dr.gather(mi.Color3d, flat, index))
 
 
 class Comparison:
@@ -122,7 +136,7 @@ class Comparison:
     """
 
     def __init__(self, image: NDArray[np.floating], reference: PreparedReference) -> None:
-        self.image = _validate_rgb("image", image)
+        self.image = _checked_rgb("image", image)  # in its own float type: rows are converted once picked
         if self.image.shape != reference.shape:
             raise ValueError(f"image and reference must have the same shape, "
                              f"got image {self.image.shape} and reference {reference.shape}")
@@ -132,9 +146,11 @@ class Comparison:
 
     @property
     def flat(self) -> mi.Float64:
+        """The image on Dr.Jit, flat, in float64 (uploaded as it is, converted there)."""
         if self._flat is None:
             require_variant()
-            self._flat = mi.Float64(self.image.ravel())
+            flat = self.image.ravel()
+            self._flat = mi.Float64(mi.Float(flat) if flat.dtype == np.float32 else flat.astype(np.float64))
         return self._flat
 
     def _tensor(self, flat: mi.Float64) -> mi.TensorXf64:
@@ -147,15 +163,16 @@ class Comparison:
 
     def ciede2000(self, region: str) -> dict[str, float]:
         """:func:`~.metrics.ciede2000` over ``region``."""
-        lab = _lab(self.flat, self.reference.region(region).pixels)
+        lab = _lab(self.flat, self.reference.region(region).index)
         return _delta_e_stats(delta_e_2000(self.reference.lab(region), lab).numpy())
 
     def flip_values(self, region: str) -> NDArray[np.float32]:
-        """The FLIP map of :func:`~.metrics.flip` at the region's pixels (computed once)."""
+        """The FLIP map of :func:`~.metrics.flip` at the region's pixels (computed once; the clipped
+        image in [0, 1] by construction, so :func:`~.flip.flip_values` checks nothing again)."""
         if region not in self._flip:
-            shown = mi.TensorXf(dr.clip(self.flat * self.reference.exposure, 0.0, 1.0), self.image.shape)
-            self._flip[region] = flip_map(self.reference.flip.filtered, shown, linear=True,
-                                          pixels=self.reference.region(region).pixels)
+            shown = mi.TensorXf(mi.Float(dr.clip(self.flat * self.reference.exposure, 0.0, 1.0)), self.image.shape)
+            self._flip[region] = flip_values(self.reference.flip.filtered, shown,
+                                             self.reference.region(region).index).numpy()
         return self._flip[region]
 
     def flip(self, region: str) -> float:
@@ -169,7 +186,7 @@ class Comparison:
         return out.reshape(self.image.shape[:2])
 
     def ssim(self, region: str) -> float:
-        """:func:`~.metrics.ssim` over ``region`` (its default data range)."""
-        values = ssim_at(self._tensor(self.reference.flat), self._tensor(self.flat),
-                         self.reference.data_range(region), self.reference.region(region).pixels)
+        """:func:`~.metrics.ssim` over ``region`` (its default data range; both images checked once)."""
+        values = ssim_values(self._tensor(self.reference.flat), self._tensor(self.flat),
+                             self.reference.data_range(region), self.reference.region(region).index)
         return float(values.numpy().mean())

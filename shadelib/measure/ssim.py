@@ -21,7 +21,7 @@ from numpy.typing import NDArray
 
 from .checks import Image, checked_image, checked_pixels
 
-__all__ = ["K1", "K2", "WINDOW", "ssim_at", "ssim_map"]
+__all__ = ["K1", "K2", "WINDOW", "ssim_at", "ssim_map", "ssim_values"]
 
 #: Side of the uniform window.
 WINDOW = 7
@@ -131,8 +131,13 @@ def ssim_at(reference: Image, image: Image, data_range: float, pixels: NDArray[n
     each, pixel by pixel, bit for bit the map's entries there (the vertical pass runs at these pixels
     only). Errors as :func:`ssim_map`'s, and bad ``pixels`` (:func:`~.checks.checked_pixels`)."""
     x, y = _checked_pair(reference, image, data_range)
+    return ssim_values(x, y, data_range, checked_pixels(pixels, x.shape[:2]))
+
+
+def ssim_values(x: mi.TensorXf64, y: mi.TensorXf64, data_range: float, pixels: mi.UInt32) -> mi.Float64:
+    """:func:`ssim_at` with its arguments unchecked: for a caller that has checked them once."""
     channels = x.shape[2]
-    entry = dr.arange(mi.Int32, len(pixels) * channels)
+    entry = dr.arange(mi.Int32, dr.width(pixels) * channels)
     k = _floor_div(entry, dr.opaque(mi.Float64, 1.0 / channels))
-    i = dr.gather(mi.Int32, mi.Int32(checked_pixels(pixels, x.shape[:2])), k) * channels + (entry - k * channels)
+    i = dr.gather(mi.Int32, mi.Int32(pixels), k) * channels + (entry - k * channels)
     return _ssim(_window_sums(x.array, y.array, x.shape), x.shape, data_range, i)
