@@ -1,4 +1,4 @@
-# The quick sweep: the README's main command. About a minute on 2 CPU cores.
+# The quick sweep: the README's main command. About 10 s on 2 CPU cores (after the set-up).
 # Every key is documented in the README ("Config reference").
 name: quick
 description: Sphere at two mesh densities; all paper methods for k = 1..3 and two exponents.
