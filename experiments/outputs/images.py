@@ -66,6 +66,7 @@ class HeatMap:
         self.fig.colorbar(self.image, cax=self.cax, label=label, extend=extend)
         self.title = self.ax.set_title("", fontsize=7)
         self._shape: tuple[int, ...] = ()
+        self._background = None  # the figure drawn without map and title, for the map's box now
 
     def _place(self, shape: tuple[int, ...]) -> None:
         """The map's box for an image of ``shape``: its aspect kept, at the top of the room left."""
@@ -76,6 +77,29 @@ class HeatMap:
         self.ax.set_position(((x + (box_w - w) / 2) / width, (y + box_h - h) / height, w / width, h / height))
         self.image.set_extent((-0.5, shape[1] - 0.5, shape[0] - 0.5, -0.5))
         self._shape = shape
+        self._background = None
+
+    def _draw(self, contour) -> None:
+        """The figure on its canvas, as a full draw makes it. Without an outline the colour bar and
+        the rest are drawn once, and per map only the map and the title over a copy of them
+        (blitting: two thirds of a full draw's time). An outline's contour may move the axes' limits,
+        which only a full draw applies, so a map with one is drawn in full."""
+        canvas = self.fig.canvas
+        if contour is not None:
+            canvas.draw()
+            return
+        if self._background is None:
+            # the title stays visible, empty: the draw places it where a full draw with text would
+            text = self.title.get_text()
+            self.image.set_visible(False)
+            self.title.set_text("")
+            canvas.draw()
+            self._background = canvas.copy_from_bbox(self.fig.bbox)
+            self.image.set_visible(True)
+            self.title.set_text(text)
+        canvas.restore_region(self._background)
+        self.ax.draw_artist(self.image)
+        self.ax.draw_artist(self.title)
 
     def save(self, path: Path, values: np.ndarray, title: str, outline: np.ndarray | None = None) -> None:
         """Draw ``values`` under ``title``; ``outline`` (a mask of the same shape), if it has any
@@ -87,7 +111,10 @@ class HeatMap:
         contour = (self.ax.contour(outline.astype(float), levels=[0.5], colors="cyan", linewidths=0.6)
                    if outline is not None and outline.any() else None)
         try:
-            self.fig.savefig(path)
+            self._draw(contour)
+            # what savefig would write after its own full draw: the same call, the same bytes
+            matplotlib.image.imsave(path, self.fig.canvas.buffer_rgba(), format="png", origin="upper",
+                                    dpi=self.fig.dpi)
         finally:
             if contour is not None:
                 contour.remove()
