@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+import warnings
 from collections.abc import Callable
 
 import colour
@@ -429,3 +430,10 @@ def test_relative_error_is_the_largest_usable_channels_quotient(channels: int) -
                   for c in range(channels) if reference[y, x, c] > 0.1]
         expected = max(usable) if mask[y, x] and usable else np.nan
         assert value == expected or (np.isnan(value) and np.isnan(expected))
+
+
+def test_relative_error_of_tiny_dark_channels_warns_of_nothing() -> None:
+    reference = np.array([[[1e-310, 0.5, 0.0]]])
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        assert relative_error(np.full((1, 1, 3), 0.25), reference, 1e-3)[0, 0] == 0.5

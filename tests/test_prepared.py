@@ -103,7 +103,21 @@ def _prepared(renders, **kwargs) -> PreparedReference:
      "pixels must be flat indices"),
     (lambda r: ssim_at(r["reference"], r["images"][0], 1.0, np.array([[1, 2]])),
      "pixels must be a 1-D array of integer indices"),
+    (lambda r: ssim_at(r["reference"], r["images"][0], 1.0, np.array([], int)), "pixels must name at least one"),
+    (lambda r: flip_map(r["reference"].clip(0, 1), r["images"][0].clip(0, 1), pixels=np.array([], int)),
+     "pixels must name at least one"),
 ])
 def test_bad_input_is_one_value_error_naming_it(renders, make, says: str) -> None:
     with pytest.raises(ValueError, match=says):
         make(renders)
+
+
+def test_what_a_caller_changes_afterwards_does_not_reach_a_prepared_reference(renders) -> None:
+    reference, regions = renders["reference"].copy(), {k: v.copy() for k, v in renders["regions"].items()}
+    prepared = PreparedReference(reference, regions)
+    expected = Comparison(renders["images"][0], prepared).errors("interior")
+    reference *= 2.0
+    regions["interior"][:] = False
+    assert Comparison(renders["images"][0], prepared).errors("interior") == expected
+    with pytest.raises(AttributeError):
+        prepared.exposure = 2.0  # FLIP's filtered reference belongs to its exposure

@@ -5,8 +5,9 @@ maps). By default glibc serves blocks above 128 KiB (its threshold rises only up
 ``mmap`` and gives them back with ``munmap`` when freed, so each run faults its pages in afresh;
 on the 2-core VMs this project is measured on that tripled the cost of the error statistics
 (``error_metrics`` of a 512² image: 19 ms, 6 ms with memory kept; the whole quick sweep's
-metrics 4.1 s -> 3.1 s). Kept, freed memory is reused by the next run; the process holds at most
-``KEEP_BYTES`` more than it uses.
+metrics 4.1 s -> 3.1 s). Kept, freed memory is reused by the next run; the top of the heap is given
+back only beyond ``KEEP_BYTES`` (memory freed below a live block, or in another thread's arena, was
+never given back by glibc anyway).
 """
 
 from __future__ import annotations
@@ -31,4 +32,4 @@ def keep_freed_memory() -> bool:
     except (OSError, AttributeError):  # musl and others: their own allocator, left alone
         return False
     settings = ((_M_MMAP_THRESHOLD, KEEP_BYTES), (_M_TRIM_THRESHOLD, KEEP_BYTES), (_M_TOP_PAD, TOP_PAD_BYTES))
-    return all(mallopt(option, value) == 1 for option, value in settings)
+    return all([mallopt(option, value) == 1 for option, value in settings])  # each one tried

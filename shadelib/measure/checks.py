@@ -35,11 +35,13 @@ def checked_image(name: str, value: Image, *, channels: int | None = None, min_s
 
 def checked_pixels(pixels: NDArray[np.integer], shape: tuple[int, int]) -> mi.UInt32:
     """``pixels``, flat indices ``y W + x`` into an image of ``shape`` (H, W), as a Dr.Jit array, or a
-    ValueError: a 1-D integer array of indices in ``[0, H W)``."""
+    ValueError: a non-empty 1-D integer array of indices in ``[0, H W)``."""
     array = np.asarray(pixels)
     if array.ndim != 1 or not np.issubdtype(array.dtype, np.integer):
         raise ValueError(f"pixels must be a 1-D array of integer indices, got {array.dtype} {array.shape}")
-    if array.size and not (0 <= int(array.min()) and int(array.max()) < shape[0] * shape[1]):
+    if not array.size:
+        raise ValueError("pixels must name at least one pixel, got none")
+    if not (0 <= int(array.min()) and int(array.max()) < shape[0] * shape[1]):
         raise ValueError(f"pixels must be flat indices y*W + x of the {shape[0]}x{shape[1]} image, "
                          f"got {int(array.min())}..{int(array.max())}")
     return mi.UInt32(array.astype(np.uint32, copy=False))

@@ -124,7 +124,7 @@ def relative_error(
     # Per channel the same IEEE quotient as a masked division, then -inf where the channel is dark,
     # and the channel max by np.maximum channel after channel (a max along a short last axis is ten
     # times slower).
-    with np.errstate(divide="ignore", invalid="ignore"):
+    with np.errstate(divide="ignore", invalid="ignore", over="ignore"):  # dark channels: replaced below
         per_channel = np.abs(image - reference) / reference
     per_channel = np.where(reference > threshold, per_channel, -np.inf)
     rel = functools.reduce(np.maximum, np.moveaxis(per_channel, -1, 0))
@@ -397,6 +397,6 @@ def _data_range(masked_reference: NDArray[np.float64]) -> float:
     if data_range == 0.0:
         raise ValueError(
             "data_range must be > 0, but the reference is constant over "
-            "the mask so the default max - min is 0; pass data_range"
+            "the mask so the default max - min is 0; pass data_range (metrics.ssim)"
         )
     return data_range

@@ -23,7 +23,7 @@ from ..backend import require_variant
 from .ciede2000 import delta_e_2000, linear_srgb_to_lab
 from .flip import flip_values
 from .metrics import (FlipReference, _check_option, _checked_rgb, _data_range, _delta_e_stats, _error_stats,
-                      _validate_mask, _validate_rgb, flip_reference)
+                      _validate_mask, flip_reference)
 from .ssim import ssim_values
 
 __all__ = ["Comparison", "PreparedReference"]
@@ -59,10 +59,12 @@ class PreparedReference:
 
     def __init__(self, reference: NDArray[np.floating], regions: Mapping[str, NDArray[np.bool_]], *,
                  threshold: float = 1e-3, exposure: float = 1.0) -> None:
-        self.image = _validate_rgb("reference", reference)
+        self.image = np.array(_checked_rgb("reference", reference), dtype=np.float64)  # a copy, as the masks
         _check_option("threshold", threshold, allow_zero=True)
         _check_option("exposure", exposure, allow_zero=False)
-        self.masks, self.threshold, self.exposure = dict(regions), threshold, exposure
+        # the masks copied (a caller's later change cannot reach a region checked or cached here)
+        self.masks = {name: np.array(mask, copy=True) for name, mask in regions.items()}
+        self._threshold, self._exposure = threshold, exposure
         self._regions: dict[str, _Region] = {}
         self._lab: dict[str, tuple[mi.Float64, ...]] = {}
         self._range: dict[str, float] = {}
@@ -72,6 +74,14 @@ class PreparedReference:
     @property
     def shape(self) -> tuple[int, int, int]:
         return self.image.shape
+
+    @property
+    def threshold(self) -> float:
+        return self._threshold
+
+    @property
+    def exposure(self) -> float:
+        return self._exposure
 
     def region(self, name: str) -> _Region:
         """The region ``name``: its pixels and the reference there."""
@@ -132,7 +142,8 @@ class Comparison:
     """One test image against a :class:`PreparedReference`: checked and uploaded once.
 
     Each method is the one-shot metric of :mod:`shadelib.measure.metrics` of the same name over a
-    region of the reference, with the same result.
+    region of the reference, with the same result. The image is read, not copied (a copy of a 2048²
+    image per run would cost more than its error statistics): do not change it while comparing.
     """
 
     def __init__(self, image: NDArray[np.floating], reference: PreparedReference) -> None:
