@@ -13,12 +13,7 @@ from experiments.outputs.images import HeatMaps
 
 def _full_draw(heat_map, path: Path, values: np.ndarray, title: str, outline: np.ndarray | None) -> None:
     """The map as a full draw makes it (savefig): the oracle."""
-    if values.shape != heat_map._shape:
-        heat_map._place(values.shape)
-    heat_map.image.set_data(values)
-    heat_map.title.set_text(title)
-    contour = (heat_map.ax.contour(outline.astype(float), levels=[0.5], colors="cyan", linewidths=0.6)
-               if outline is not None and outline.any() else None)
+    contour = heat_map.show(values, title, outline)
     heat_map.fig.savefig(path)
     if contour is not None:
         contour.remove()

@@ -101,15 +101,19 @@ class HeatMap:
         self.ax.draw_artist(self.image)
         self.ax.draw_artist(self.title)
 
-    def save(self, path: Path, values: np.ndarray, title: str, outline: np.ndarray | None = None) -> None:
-        """Draw ``values`` under ``title``; ``outline`` (a mask of the same shape), if it has any
-        pixel, is drawn over the map as a cyan contour for this figure only."""
+    def show(self, values: np.ndarray, title: str, outline: np.ndarray | None = None):
+        """Set the figure to ``values`` under ``title``; ``outline`` (a mask of the same shape), if it
+        has any pixel, as a cyan contour over the map: returned, for the caller to remove after drawing."""
         if values.shape != self._shape:
             self._place(values.shape)
         self.image.set_data(values)
         self.title.set_text(title)
-        contour = (self.ax.contour(outline.astype(float), levels=[0.5], colors="cyan", linewidths=0.6)
-                   if outline is not None and outline.any() else None)
+        return (self.ax.contour(outline.astype(float), levels=[0.5], colors="cyan", linewidths=0.6)
+                if outline is not None and outline.any() else None)
+
+    def save(self, path: Path, values: np.ndarray, title: str, outline: np.ndarray | None = None) -> None:
+        """:meth:`show` ``values`` and write the figure to ``path`` (the outline for this figure only)."""
+        contour = self.show(values, title, outline)
         try:
             self._draw(contour)
             # what savefig would write after its own full draw: the same call, the same bytes

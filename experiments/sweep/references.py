@@ -51,14 +51,16 @@ class Reference:
     _prepared: dict[tuple[float, float], PreparedReference] = field(default_factory=dict, repr=False,
                                                                      compare=False)
 
-    def prepared(self, threshold: float, exposure: float) -> PreparedReference:
+    def prepared(self, threshold: float, exposure: float, *, perceptual: bool) -> PreparedReference:
         """The image and its regions prepared once for the metrics (at the relative error's
-        ``threshold``, FLIP's ``exposure``): every run of the group compares with it."""
-        if (threshold, exposure) not in self._prepared:
+        ``threshold``, FLIP's ``exposure``; with ``perceptual``, FLIP's, SSIM's and ΔE2000's share
+        too), all of it when first asked for: every run of the group compares with it."""
+        key = (threshold, exposure)
+        if key not in self._prepared:
             masks = {"interior": self.interior, "silhouette": self.silhouette, "shadow_edge": self.shadow_edge}
-            self._prepared[threshold, exposure] = PreparedReference(self.image, masks, threshold=threshold,
-                                                                    exposure=exposure)
-        return self._prepared[threshold, exposure]
+            self._prepared[key] = PreparedReference(self.image, masks, threshold=threshold, exposure=exposure).ready(
+                tuple(name for name, mask in masks.items() if mask.any()), "interior" if perceptual else None)
+        return self._prepared[key]
 
 
 def _mesh_key(mesh: sl.TriangleMesh) -> object:

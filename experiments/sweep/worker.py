@@ -321,10 +321,8 @@ class GroupWorker:
                                       shadows=run.shadows, terminator=run.terminator, **params)
 
     def _prepared(self, ref: Reference) -> PreparedReference:
-        """``ref`` prepared for :meth:`_errors` (its regions with pixels, and what the perceptual metrics need)."""
-        regions = tuple(name for name in ("interior", "silhouette", "shadow_edge") if getattr(ref, name).any())
-        return ref.prepared(self.cfg.threshold, self.cfg.metrics.flip_exposure).ready(
-            regions, "interior" if self.cfg.metrics.perceptual else None)
+        """``ref`` prepared for :meth:`_errors` (done once per reference: when the run that builds it asks)."""
+        return ref.prepared(self.cfg.threshold, self.cfg.metrics.flip_exposure, perceptual=self.cfg.metrics.perceptual)
 
     def _errors(self, image: np.ndarray, ref: Reference, *, jod: bool = True) -> tuple[dict, Comparison]:
         """Error columns against one reference: interior pixels, silhouette separately; the

@@ -18,7 +18,7 @@ from numpy.typing import NDArray
 
 from .checks import Image, checked_image
 
-__all__ = ["D65_XY", "SRGB_TO_XYZ", "delta_e_2000", "image_delta_e", "linear_srgb_to_lab"]
+__all__ = ["D65_XY", "SRGB_TO_XYZ", "delta_e_2000", "image_delta_e", "lab_at", "linear_srgb_to_lab"]
 
 #: Linear sRGB -> XYZ (Y of white = 1), IEC 61966-2-1:1999, as published (4 decimals).
 SRGB_TO_XYZ = ((0.4124, 0.3576, 0.1805),
@@ -48,6 +48,12 @@ def linear_srgb_to_lab(rgb: mi.Color3d) -> tuple[mi.Float64, mi.Float64, mi.Floa
     fx, fy, fz = (_lab_f((m[0] * rgb.x + m[1] * rgb.y + m[2] * rgb.z) * (1.0 / n))
                   for m, n in zip(SRGB_TO_XYZ, white))
     return 116.0 * fy - 16.0, 500.0 * (fx - fy), 200.0 * (fy - fz)
+
+
+def lab_at(flat: mi.Float64, pixels: mi.UInt32) -> tuple[mi.Float64, mi.Float64, mi.Float64]:
+    """:func:`linear_srgb_to_lab` of the pixels ``pixels`` (flat indices) of an image stored flat
+    (row by row, three channels each) on Dr.Jit."""
+    return linear_srgb_to_lab(dr.gather(mi.Color3d, flat, pixels))
 
 
 def _chroma_hue(a_p: mi.Float64, b: mi.Float64) -> tuple[mi.Float64, mi.Float64]:
@@ -139,6 +145,6 @@ def image_delta_e(reference: Image, image: Image, mask: NDArray[np.bool_] | None
         if mask.dtype != np.bool_ or mask.shape != x.shape[:2]:
             raise ValueError(f"mask must be a bool array of shape {x.shape[:2]}, got {mask.dtype} {mask.shape}")
         pixels = mi.UInt32(np.flatnonzero(mask).astype(np.uint32))
-    delta_e = delta_e_2000(*(linear_srgb_to_lab(dr.gather(mi.Color3d, v.array, pixels)) for v in (x, y)))
+    delta_e = delta_e_2000(*(lab_at(v.array, pixels) for v in (x, y)))
     dr.eval(delta_e)
     return delta_e

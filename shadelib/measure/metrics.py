@@ -16,13 +16,12 @@ import functools
 import math
 from typing import NamedTuple
 
-import drjit as dr
 import mitsuba as mi
 import numpy as np
 from numpy.typing import NDArray
 
 from ..backend import require_variant
-from .ciede2000 import delta_e_2000, linear_srgb_to_lab
+from .ciede2000 import delta_e_2000, lab_at
 from .flip import Filtered, flip_map, prepare_reference
 from .io import srgb_encode
 from .ssim import ssim_at
@@ -233,12 +232,6 @@ def _error_stats(image_m: NDArray[np.float64], reference_m: NDArray[np.float64],
     }
 
 
-def _linear_srgb_to_lab(rgb: NDArray[np.float64], pixels: mi.UInt32) -> tuple[mi.Float64, ...]:
-    """Lab of the flat pixel indices ``pixels`` of an (H, W, 3) linear sRGB image."""
-    flat = mi.Float64(np.ascontiguousarray(rgb).ravel())
-    return linear_srgb_to_lab(dr.gather(mi.Color3d, flat, pixels))
-
-
 def ciede2000(
     image: NDArray[np.floating],
     reference: NDArray[np.floating],
@@ -267,8 +260,9 @@ def ciede2000(
     image_f, reference_f, mask_b = _validate_images(image, reference, mask)
     require_variant()
     pixels = mi.UInt32(np.flatnonzero(mask_b).astype(np.uint32))
-    return _delta_e_stats(delta_e_2000(_linear_srgb_to_lab(reference_f, pixels),
-                                       _linear_srgb_to_lab(image_f, pixels)).numpy())
+    reference_lab, image_lab = (lab_at(mi.Float64(np.ascontiguousarray(rgb).ravel()), pixels)
+                                for rgb in (reference_f, image_f))
+    return _delta_e_stats(delta_e_2000(reference_lab, image_lab).numpy())
 
 
 def _delta_e_stats(delta_e: NDArray[np.float64]) -> dict[str, float]:

@@ -20,7 +20,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from ..backend import require_variant
-from .ciede2000 import delta_e_2000, linear_srgb_to_lab
+from .ciede2000 import delta_e_2000, lab_at
 from .flip import flip_values
 from .metrics import (FlipReference, _check_option, _checked_rgb, _data_range, _delta_e_stats, _error_stats,
                       _validate_mask, flip_reference)
@@ -112,7 +112,7 @@ class PreparedReference:
     def lab(self, name: str) -> tuple[mi.Float64, ...]:
         """The reference's CIELab at the region's pixels."""
         if name not in self._lab:
-            self._lab[name] = _lab(self.flat, self.region(name).index)
+            self._lab[name] = lab_at(self.flat, self.region(name).index)
             dr.eval(self._lab[name])
         return self._lab[name]
 
@@ -132,10 +132,6 @@ class PreparedReference:
         if name not in self._range:
             self._range[name] = _data_range(self.region(name).reference)
         return self._range[name]
-
-
-def _lab(flat: mi.Float64, index: mi.UInt32) -> tuple[mi.Float64, ...]:
-    return linear_srgb_to_lab(dr.gather(mi.Color3d, flat, index))
 
 
 class Comparison:
@@ -161,7 +157,7 @@ class Comparison:
         if self._flat is None:
             require_variant()
             flat = self.image.ravel()
-            self._flat = mi.Float64(mi.Float(flat) if flat.dtype == np.float32 else flat.astype(np.float64))
+            self._flat = mi.Float64(mi.Float(flat) if flat.dtype == np.float32 else np.asarray(flat, np.float64))
         return self._flat
 
     def _tensor(self, flat: mi.Float64) -> mi.TensorXf64:
@@ -174,7 +170,7 @@ class Comparison:
 
     def ciede2000(self, region: str) -> dict[str, float]:
         """:func:`~.metrics.ciede2000` over ``region``."""
-        lab = _lab(self.flat, self.reference.region(region).index)
+        lab = lab_at(self.flat, self.reference.region(region).index)
         return _delta_e_stats(delta_e_2000(self.reference.lab(region), lab).numpy())
 
     def flip_values(self, region: str) -> NDArray[np.float32]:
