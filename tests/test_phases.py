@@ -151,10 +151,12 @@ def test_images_are_all_written_and_named_in_the_rows(tmp_path: Path, capsys) ->
 
 
 def test_a_file_that_cannot_be_written_fails_its_run_with_a_clear_error(tmp_path: Path, capsys, monkeypatch) -> None:
-    def no_space(folder: Path, stem: str, *args, **kwargs) -> None:
-        raise OSError(28, "No space left on device", str(folder / f"{stem}.exr"))
+    def no_space(folder: Path, stem: str, *args, **kwargs) -> list:
+        def job() -> None:
+            raise OSError(28, "No space left on device", str(folder / f"{stem}.exr"))
+        return [job]
 
-    monkeypatch.setattr(worker, "save_error_images", no_space)
+    monkeypatch.setattr(worker, "error_image_jobs", no_space)
     rc, out, _, err = sweep(tmp_path, capsys)
     assert rc == 1
     written = rows(out)
@@ -175,22 +177,28 @@ def test_an_interrupted_sweep_keeps_every_finished_run_and_its_files(tmp_path: P
 
 
 def test_a_slow_writer_holds_back_the_sweep_not_its_memory(tmp_path: Path, capsys, monkeypatch) -> None:
-    """Every run has images and each file takes 0.5 s: at most MAX_PENDING runs wait for theirs
+    """Every run has images and each run's files take 0.5 s more: at most MAX_PENDING runs wait for theirs
     (their images held in memory) while the next one computes. The writer is not paused here (a
     timed call pauses it, which alone would keep the queue short when runs are short)."""
-    real_submit, real_save = BackgroundWriter.submit, worker.save_error_images
+    real_submit, real_jobs = BackgroundWriter.submit, worker.error_image_jobs
     waiting: list[int] = []
 
     def submit(self, key, job, /, *args, **kwargs):
         waiting.append(len({k for k, jobs in self._jobs.items() if not all(j.done() for j in jobs)} | {key}))
         real_submit(self, key, job, *args, **kwargs)
 
+    def slowed(job):
+        def slow_job() -> None:
+            time.sleep(0.5)
+            job()
+        return slow_job
+
     def slow(*args, **kwargs):
-        time.sleep(0.5)
-        real_save(*args, **kwargs)
+        first, *rest = real_jobs(*args, **kwargs)
+        return [slowed(first), *rest]
 
     monkeypatch.setattr(BackgroundWriter, "submit", submit)
-    monkeypatch.setattr(worker, "save_error_images", slow)
+    monkeypatch.setattr(worker, "error_image_jobs", slow)
     monkeypatch.setattr(GroupWorker, "_quiet", lambda self: contextlib.nullcontext())
     rc, out, _, _ = sweep(tmp_path, capsys, {**SMALL, "images": {"select": [{"density": 8}]}})
     assert rc == 0 and len(rows(out)) == 5

@@ -3,20 +3,22 @@
 
 from __future__ import annotations
 
+import functools
 import logging
 import textwrap
+import threading
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
 import matplotlib
+import numpy as np
+import pandas as pd
+from matplotlib.backends.backend_agg import FigureCanvasAgg
+from matplotlib.figure import Figure
 
-import numpy as np  # noqa: E402
-import pandas as pd  # noqa: E402
-from matplotlib.backends.backend_agg import FigureCanvasAgg  # noqa: E402
-from matplotlib.figure import Figure  # noqa: E402
-
-from shadelib.measure import io  # noqa: E402
-from shadelib.measure.metrics import flip, relative_error_map  # noqa: E402
+from shadelib.measure import io
+from shadelib.measure.metrics import flip, relative_error_map
 
 log = logging.getLogger(__name__)
 
@@ -76,30 +78,36 @@ class HeatMap:
         width, height = self.SIZE
         self.ax.set_position(((x + (box_w - w) / 2) / width, (y + box_h - h) / height, w / width, h / height))
         self.image.set_extent((-0.5, shape[1] - 0.5, shape[0] - 0.5, -0.5))
+        # the map's pixels and nothing else: an outline's contour may not move the limits (it did
+        # before they were fixed, and what a figure drew before changed its next maps)
+        self.ax.set_xlim(-0.5, shape[1] - 0.5)
+        self.ax.set_ylim(shape[0] - 0.5, -0.5)
+        self.ax.set_autoscale_on(False)
         self._shape = shape
         self._background = None
 
     def _draw(self, contour) -> None:
-        """The figure on its canvas, as a full draw makes it. Without an outline the colour bar and
-        the rest are drawn once, and per map only the map and the title over a copy of them
-        (blitting: two thirds of a full draw's time). An outline's contour may move the axes' limits,
-        which only a full draw applies, so a map with one is drawn in full."""
+        """The figure on its canvas, as a full draw makes it: the colour bar and the rest are drawn
+        once, and per map only the map, its outline's ``contour`` and the title over a copy of them
+        (blitting: two thirds of a full draw's time)."""
         canvas = self.fig.canvas
-        if contour is not None:
-            canvas.draw()
-            return
         if self._background is None:
             # the title stays visible, empty: the draw places it where a full draw with text would
             text = self.title.get_text()
             self.image.set_visible(False)
+            if contour is not None:
+                contour.set_visible(False)
             self.title.set_text("")
             canvas.draw()
             self._background = canvas.copy_from_bbox(self.fig.bbox)
             self.image.set_visible(True)
+            if contour is not None:
+                contour.set_visible(True)
             self.title.set_text(text)
         canvas.restore_region(self._background)
-        self.ax.draw_artist(self.image)
-        self.ax.draw_artist(self.title)
+        for artist in (self.image, contour, self.title):
+            if artist is not None:
+                self.ax.draw_artist(artist)
 
     def show(self, values: np.ndarray, title: str, outline: np.ndarray | None = None):
         """Set the figure to ``values`` under ``title``; ``outline`` (a mask of the same shape), if it
@@ -116,9 +124,7 @@ class HeatMap:
         contour = self.show(values, title, outline)
         try:
             self._draw(contour)
-            # what savefig would write after its own full draw: the same call, the same bytes
-            matplotlib.image.imsave(path, self.fig.canvas.buffer_rgba(), format="png", origin="upper",
-                                    dpi=self.fig.dpi)
+            Path(path).write_bytes(io.png_bytes(np.asarray(self.fig.canvas.buffer_rgba())))
         finally:
             if contour is not None:
                 contour.remove()
@@ -127,12 +133,21 @@ class HeatMap:
 class HeatMaps:
     """A sweep's two heat maps, each on its scale for every run: the relative error on a log scale
     from ``ERROR_MIN`` to ``error_max``, the FLIP map on a linear one from 0 to ``flip_max``
-    (FLIP's own colour map and range when 1). Built when first drawn; one thread at a time."""
+    (FLIP's own colour map and range when 1). Built when first drawn (a quarter of a second);
+    :meth:`shared` gives every group of a process the same ones. One thread draws at a time."""
+
+    _shared: dict[tuple[float, float], HeatMaps] = {}
 
     def __init__(self, *, error_max: float = 1.0, flip_max: float = 1.0) -> None:
         self.error_max, self.flip_max = error_max, flip_max
         self._error: HeatMap | None = None
         self._flip: HeatMap | None = None
+        self.lock = threading.Lock()
+
+    @classmethod
+    def shared(cls, *, error_max: float = 1.0, flip_max: float = 1.0) -> HeatMaps:
+        """This process's heat maps on these scales (made on first use)."""
+        return cls._shared.setdefault((error_max, flip_max), cls(error_max=error_max, flip_max=flip_max))
 
     @property
     def error(self) -> HeatMap:
@@ -152,6 +167,62 @@ class HeatMaps:
         return self._flip
 
 
+class ReferenceFiles:
+    """What the files of every run measured against one reference share: the reference ``image``,
+    its ``interior`` and ``shadow_edge`` masks (the relative error's pixels), and, each made once
+    when first used (on the thread that writes the files), its PNG file (downsampled to
+    ``max_size``, at ``exposure``) and its four masks as the EXR's HALF channels."""
+
+    def __init__(self, image: np.ndarray, interior: np.ndarray, *, silhouette: np.ndarray, max_size: int,
+                 exposure: float = 1.0, mismatch: np.ndarray | None = None,
+                 shadow_edge: np.ndarray | None = None) -> None:
+        self.image, self.interior, self.max_size, self.exposure = image, interior, max_size, exposure
+        self.shadow_edge = np.zeros_like(interior) if shadow_edge is None else shadow_edge
+        self._masks = {"interior": interior, "silhouette": silhouette,
+                       "mismatch": np.zeros_like(interior) if mismatch is None else mismatch,
+                       "shadow_edge": self.shadow_edge}
+
+    @functools.cached_property
+    def png(self) -> bytes:
+        return io.encode_png(_downsample(self.image, self.max_size), exposure=self.exposure)[0]
+
+    @functools.cached_property
+    def channels(self) -> dict[str, np.ndarray]:
+        return {name: mask.astype(np.float16) for name, mask in self._masks.items()}
+
+
+def error_image_jobs(folder: Path, stem: str, image: np.ndarray, reference: ReferenceFiles, *, threshold: float,
+                     max_size: int, flip_map: np.ndarray, maps: HeatMaps,
+                     attributes: dict[str, Any] | None = None) -> list[Callable[[], None]]:
+    """The files of :func:`save_error_images` as jobs, one or two files each, to run in this order
+    (on one thread: ``maps`` draws one figure at a time); ``folder`` is made here."""
+    folder.mkdir(parents=True, exist_ok=True)
+    title = "\n".join(textwrap.wrap(stem.replace("_", " "), 48))
+    return [functools.partial(_write_reference, folder / f"{stem}_reference.png", reference),
+            functools.partial(_save_error, folder, stem, image, reference, threshold=threshold, max_size=max_size,
+                              title=title, maps=maps, attributes=attributes),
+            functools.partial(save_flip_map, folder / f"{stem}_flip.png", flip_map, reference.interior, title=title,
+                              flip_max=maps.flip_max, max_size=max_size, maps=maps)]
+
+
+def _write_reference(path: Path, reference: ReferenceFiles) -> None:
+    path.write_bytes(reference.png)
+
+
+def _save_error(folder: Path, stem: str, image: np.ndarray, reference: ReferenceFiles, *, threshold: float,
+                max_size: int, title: str, maps: HeatMaps, attributes: dict[str, Any] | None) -> None:
+    """``stem.exr`` and ``stem_error.png``, which share the relative error."""
+    rel = relative_error_map(image, reference.image, reference.interior | reference.shadow_edge, threshold=threshold)
+    io.write_exr(folder / f"{stem}.exr", image, extra={**reference.channels, "rel_err": np.nan_to_num(rel, nan=0.0)},
+                 attributes=attributes)
+    shown = _downsample(rel, max_size)
+    shown = np.where(np.isnan(shown), np.nan, np.maximum(shown, ERROR_MIN / 2))  # exact pixels: under, not "bad"
+    edges = "\n(cyan: shadow edges, measured apart)" if reference.shadow_edge.any() else ""
+    with maps.lock:
+        maps.error.save(folder / f"{stem}_error.png", shown, f"relative error vs reference{edges}\n{title}",
+                        outline=_downsample(reference.shadow_edge, max_size))
+
+
 def save_error_images(folder: Path, stem: str, image: np.ndarray, reference: np.ndarray, mask: np.ndarray, *,
                       silhouette: np.ndarray, threshold: float, max_size: int, exposure: float = 1.0,
                       error_max: float = 1.0, attributes: dict[str, Any] | None = None,
@@ -159,35 +230,25 @@ def save_error_images(folder: Path, stem: str, image: np.ndarray, reference: np.
                       flip_map: np.ndarray | None = None, maps: HeatMaps | None = None,
                       shadow_edge: np.ndarray | None = None) -> None:
     """Write ``stem.exr`` (RGB; the ``interior``, ``silhouette``, ``mismatch`` and ``shadow_edge``
-    masks the errors against this reference are measured on; the relative error; ``attributes``
-    in its header), ``stem_reference.png`` (the reference, at ``exposure``), ``stem_error.png``
-    (the relative error on a log scale from ``ERROR_MIN`` to ``error_max``, the same for every
-    run; the shadow-edge pixels, measured apart, outlined in cyan) and ``stem_flip.png`` (the FLIP
-    map at ``flip_exposure``, see :func:`save_flip_map`).
+    masks the errors against this reference are measured on, as HALF 0/1; the relative error;
+    ``attributes`` in its header), ``stem_reference.png`` (the reference, at ``exposure``),
+    ``stem_error.png`` (the relative error on a log scale from ``ERROR_MIN`` to ``error_max``, the
+    same for every run; the shadow-edge pixels, measured apart, outlined in cyan) and
+    ``stem_flip.png`` (the FLIP map at ``flip_exposure``, see :func:`save_flip_map`).
 
     ``flip_map``: the FLIP map the run's ``flip_mean`` came from (else computed here); ``maps``:
-    the sweep's heat maps, whose scales replace ``error_max`` and ``flip_max`` (else built for this call).
+    the sweep's heat maps, whose scales replace ``error_max`` and ``flip_max`` (else built for this
+    call). A sweep makes the reference's part once (:class:`ReferenceFiles`) and writes the files
+    in the background (:func:`error_image_jobs`).
     """
-    folder.mkdir(parents=True, exist_ok=True)
     maps = maps or HeatMaps(error_max=error_max, flip_max=flip_max)
-    mismatch = np.zeros_like(mask) if mismatch is None else mismatch
-    shadow_edge = np.zeros_like(mask) if shadow_edge is None else shadow_edge
-    rel = relative_error_map(image, reference, mask | shadow_edge, threshold=threshold)
-    io.write_exr(folder / f"{stem}.exr", image, extra={
-        "interior": mask.astype(np.float32), "silhouette": silhouette.astype(np.float32),
-        "mismatch": mismatch.astype(np.float32), "shadow_edge": shadow_edge.astype(np.float32),
-        "rel_err": np.nan_to_num(rel, nan=0.0)}, attributes=attributes)
-    io.write_png(folder / f"{stem}_reference.png", _downsample(reference, max_size), exposure=exposure)
-    shown = _downsample(rel, max_size)
-    shown = np.where(np.isnan(shown), np.nan, np.maximum(shown, ERROR_MIN / 2))  # exact pixels: under, not "bad"
-    title = "\n".join(textwrap.wrap(stem.replace("_", " "), 48))
-    edges = "\n(cyan: shadow edges, measured apart)" if shadow_edge.any() else ""
-    maps.error.save(folder / f"{stem}_error.png", shown, f"relative error vs reference{edges}\n{title}",
-                    outline=_downsample(shadow_edge, max_size))
     if flip_map is None:
         flip_map = flip(image, reference, mask, exposure=flip_exposure)[1]
-    save_flip_map(folder / f"{stem}_flip.png", flip_map, mask, title=title, flip_max=flip_max, max_size=max_size,
-                  maps=maps)
+    files = ReferenceFiles(reference, mask, silhouette=silhouette, mismatch=mismatch, shadow_edge=shadow_edge,
+                              max_size=max_size, exposure=exposure)
+    for job in error_image_jobs(folder, stem, image, files, threshold=threshold, max_size=max_size,
+                                flip_map=flip_map, maps=maps, attributes=attributes):
+        job()
 
 
 def save_flip_map(path: Path, flip_map: np.ndarray, mask: np.ndarray, *, title: str, flip_max: float,
@@ -196,7 +257,9 @@ def save_flip_map(path: Path, flip_map: np.ndarray, mask: np.ndarray, *, title: 
     and range when 1), the same for every run of a sweep; pixels outside ``mask`` (not averaged
     into ``flip_mean``) in blue. ``maps``: the sweep's heat maps (else built for this call)."""
     maps = maps or HeatMaps(flip_max=flip_max)
-    maps.flip.save(path, _downsample(np.where(mask, flip_map, np.nan), max_size), f"FLIP vs reference\n{title}")
+    with maps.lock:
+        maps.flip.save(path, np.where(_downsample(mask, max_size), _downsample(flip_map, max_size), np.nan),
+                       f"FLIP vs reference\n{title}")
 
 
 def warn_clipping(df: pd.DataFrame) -> str | None:

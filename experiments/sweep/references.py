@@ -20,6 +20,8 @@ from shadelib.measure import regions, timing
 from shadelib.measure.prepared import PreparedReference
 from shadelib import visibility
 
+from ..outputs.images import ReferenceFiles
+
 #: The references a config can name, and what each is.
 REFERENCES = {
     "phong": "per-pixel Phong on the same mesh (the paper's view: the error a method adds)",
@@ -50,6 +52,7 @@ class Reference:
     shadow_px: int | None = None
     _prepared: dict[tuple[float, float], PreparedReference] = field(default_factory=dict, repr=False,
                                                                      compare=False)
+    _files: dict[tuple[int, float], ReferenceFiles] = field(default_factory=dict, repr=False, compare=False)
 
     def prepared(self, threshold: float, exposure: float, *, perceptual: bool) -> PreparedReference:
         """The image and its regions prepared once for the metrics (at the relative error's
@@ -61,6 +64,16 @@ class Reference:
             self._prepared[key] = PreparedReference(self.image, masks, threshold=threshold, exposure=exposure).ready(
                 tuple(name for name, mask in masks.items() if mask.any()), "interior" if perceptual else None)
         return self._prepared[key]
+
+    def files(self, max_size: int, exposure: float) -> ReferenceFiles:
+        """The part of every run's image files against this reference that is its own (its PNG at
+        ``max_size`` and ``exposure``, its masks as EXR channels), one for the group's life."""
+        key = (max_size, exposure)
+        if key not in self._files:
+            self._files[key] = ReferenceFiles(self.image, self.interior, silhouette=self.silhouette,
+                                                 mismatch=self.mismatch, shadow_edge=self.shadow_edge,
+                                                 max_size=max_size, exposure=exposure)
+        return self._files[key]
 
 
 def _mesh_key(mesh: sl.TriangleMesh) -> object:

@@ -35,7 +35,7 @@ from shadelib.methods import frame_spans, get_method
 from ..config import Config, SceneCfg, load_file_scene, path_cameras, scene_camera, uses_file_lights
 from .frames import path_row
 from .grid import Run
-from ..outputs.images import HeatMaps, png_clipped, save_error_images, save_png
+from ..outputs.images import HeatMaps, error_image_jobs, png_clipped, save_png
 from .background import BackgroundWriter
 from .memory import keep_freed_memory
 from .phases import PhaseClock
@@ -207,7 +207,7 @@ class GroupWorker:
         self.clock = PhaseClock()
         self.machine_fields = {"host": socket.gethostname(), "device": device_name(sl.describe()["variant"])}
         self.writer: BackgroundWriter | None = None  # set while outcomes() runs
-        self.maps = HeatMaps(error_max=self.cfg.images.error_max, flip_max=self.cfg.images.flip_max)
+        self.maps = HeatMaps.shared(error_max=self.cfg.images.error_max, flip_max=self.cfg.images.flip_max)
         # the scene's (a Mitsuba file's lights or materials), set when the group is made
         self.lights, self.material = make_lights(self.cfg), make_material(self.cfg)
 
@@ -444,9 +444,9 @@ class GroupWorker:
         ``compared``, computed here when the metrics did not: the writer runs no Dr.Jit kernel)."""
         images = self.cfg.images
         with self.clock("images"):
-            self.writer.submit(
-                run.key, save_error_images, self.out_dir / "images", stem, image, ref.image, ref.interior,
-                silhouette=ref.silhouette, mismatch=ref.mismatch, shadow_edge=ref.shadow_edge,
-                threshold=self.cfg.threshold, max_size=images.max_size, exposure=images.exposure,
-                flip_map=compared.flip_map("interior"), maps=self.maps,
-                attributes={**run_fields(run), "ref": name, "sweep": self.cfg.name})
+            jobs = error_image_jobs(self.out_dir / "images", stem, image, ref.files(images.max_size, images.exposure),
+                                    threshold=self.cfg.threshold, max_size=images.max_size,
+                                    flip_map=compared.flip_map("interior"), maps=self.maps,
+                                    attributes={**run_fields(run), "ref": name, "sweep": self.cfg.name})
+            for job in jobs:  # one at a time: a timing waits for the file being written only
+                self.writer.submit(run.key, job)

@@ -2,12 +2,17 @@
 
 from __future__ import annotations
 
+from io import BytesIO
 from pathlib import Path
 from typing import Any
 
-import matplotlib.image
 import numpy as np
 import OpenEXR
+from PIL import Image
+
+#: zlib level of every PNG written: 3 makes RGB files the size of the level-6 RGBA ones matplotlib
+#: wrote, in under half the time (a 430x400 heat map: 10 ms against 26 ms at 6)
+PNG_LEVEL = 3
 
 
 def srgb_encode(linear: np.ndarray) -> np.ndarray:
@@ -42,23 +47,25 @@ def _header_value(value: Any) -> int | float | str:
 
 def write_exr(path: str | Path, image: np.ndarray, *, extra: dict[str, np.ndarray] | None = None,
               attributes: dict[str, Any] | None = None) -> None:
-    """Write an ``(H, W, 3)`` linear image (plus named ``(H, W)`` channels) as float32 EXR.
+    """Write an ``(H, W, 3)`` linear image as float32 EXR, plus named ``(H, W)`` channels: float16
+    ones as HALF (masks: 0 and 1 exact, half the bytes to compress), the others as float32.
 
     ``attributes`` become header attributes (e.g. the run's parameters): ints and floats as
     numbers, anything else as text; ``None`` values are left out.
     """
     channels = {name: np.ascontiguousarray(image[..., i], dtype=np.float32) for i, name in enumerate("RGB")}
     for name, plane in (extra or {}).items():
-        channels[name] = np.ascontiguousarray(plane, dtype=np.float32)
+        channels[name] = np.ascontiguousarray(plane, dtype=np.float16 if plane.dtype == np.float16 else np.float32)
     header = {name: _header_value(v) for name, v in (attributes or {}).items() if v is not None}
     header.update({"compression": OpenEXR.ZIP_COMPRESSION, "type": OpenEXR.scanlineimage})
     OpenEXR.File(header, channels).write(str(path))
 
 
 def read_exr(path: str | Path) -> dict[str, np.ndarray]:
-    """All channels of an EXR file by name."""
+    """All channels of an EXR file by name, HALF ones as float32 (a float16 mask's sum would stop at 65504)."""
     with OpenEXR.File(str(path), separate_channels=True) as f:
-        return {name: np.array(ch.pixels) for name, ch in f.channels().items()}
+        return {name: np.array(ch.pixels, dtype=np.float32 if ch.pixels.dtype == np.float16 else None)
+                for name, ch in f.channels().items()}
 
 
 def read_exr_header(path: str | Path) -> dict[str, Any]:
@@ -67,11 +74,22 @@ def read_exr_header(path: str | Path) -> dict[str, Any]:
         return dict(f.header())
 
 
-def write_png(path: str | Path, image: np.ndarray, *, exposure: float = 1.0) -> float:
-    """Write a linear ``(H, W, 3)`` image times ``exposure`` as an 8-bit sRGB PNG; values above 1 clip.
+def png_bytes(rgb8: np.ndarray) -> bytes:
+    """An ``(H, W, 3)`` or ``(H, W, 4)`` uint8 image as PNG file contents (RGB; an alpha channel is dropped)."""
+    buffer = BytesIO()
+    Image.fromarray(np.ascontiguousarray(rgb8[..., :3])).save(buffer, format="png", compress_level=PNG_LEVEL)
+    return buffer.getvalue()
 
-    Returns the fraction of lit pixels that clipped (see :func:`clipped_fraction`).
-    """
+
+def encode_png(image: np.ndarray, *, exposure: float = 1.0) -> tuple[bytes, float]:
+    """A linear ``(H, W, 3)`` image times ``exposure`` as 8-bit sRGB PNG file contents (values
+    above 1 clip), and the fraction of lit pixels that clipped (see :func:`clipped_fraction`)."""
     exposed = image * exposure
-    matplotlib.image.imsave(str(path), (srgb_encode(exposed) * 255 + 0.5).astype(np.uint8))
-    return clipped_fraction(exposed)
+    return png_bytes((srgb_encode(exposed) * 255 + 0.5).astype(np.uint8)), clipped_fraction(exposed)
+
+
+def write_png(path: str | Path, image: np.ndarray, *, exposure: float = 1.0) -> float:
+    """Write :func:`encode_png`'s file to ``path``; returns the fraction of lit pixels that clipped."""
+    contents, clipped = encode_png(image, exposure=exposure)
+    Path(path).write_bytes(contents)
+    return clipped
