@@ -148,6 +148,9 @@ def test_images_are_all_written_and_named_in_the_rows(tmp_path: Path, capsys) ->
     assert len(named) == 2 and all(f"{stem}{suffix}" in images for stem in named
                                    for suffix in (".exr", "_reference.png", "_error.png", "_flip.png"))
     assert all((out / "images" / name).stat().st_size > 0 for name in images)
+    # both runs are measured against the group's one reference: the same file
+    first, second = ((out / "images" / f"{stem}_reference.png").read_bytes() for stem in named)
+    assert first == second
 
 
 def test_a_file_that_cannot_be_written_fails_its_run_with_a_clear_error(tmp_path: Path, capsys, monkeypatch) -> None:

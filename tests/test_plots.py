@@ -12,6 +12,7 @@ from pathlib import Path
 
 import matplotlib.image
 import numpy as np
+import OpenEXR
 import pandas as pd
 import pytest
 import yaml
@@ -297,6 +298,22 @@ def test_exr_attribute_types(tmp_path: Path) -> None:
     header = io.read_exr_header(tmp_path / "a.exr")
     assert [header[k] for k in "ifsbl"] == [3, 0.5, "x", "True", "[1, 2]"] and "none" not in header
     assert isinstance(header["i"], int)
+
+
+def test_exr_masks_are_half_and_read_back_as_float32(tmp_path: Path) -> None:
+    """A mask of more pixels than float16 counts (65504) stores as HALF and sums exactly once read."""
+    mask = np.ones((300, 300), dtype=bool)
+    mask[0, :7] = False
+    rgb = np.random.default_rng(2).random((300, 300, 3))
+    io.write_exr(tmp_path / "m.exr", rgb, extra={"interior": mask.astype(np.float16), "rel_err": rgb[..., 0]})
+    with OpenEXR.File(str(tmp_path / "m.exr"), separate_channels=True) as f:
+        stored = {name: ch.pixels.dtype for name, ch in f.channels().items()}
+    assert stored == {"R": np.float32, "G": np.float32, "B": np.float32, "interior": np.float16,
+                      "rel_err": np.float32}
+    channels = io.read_exr(tmp_path / "m.exr")
+    assert all(c.dtype == np.float32 for c in channels.values())
+    assert channels["interior"].sum() == 300 * 300 - 7
+    assert np.array_equal(channels["R"], rgb[..., 0].astype(np.float32))
 
 
 def test_image_rows(out: Path, df: pd.DataFrame) -> None:

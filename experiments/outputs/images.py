@@ -69,6 +69,7 @@ class HeatMap:
         self.title = self.ax.set_title("", fontsize=7)
         self._shape: tuple[int, ...] = ()
         self._background = None  # the figure drawn without map and title, for the map's box now
+        self._lock = threading.Lock()  # one map drawn at a time (a process's groups share the figure)
 
     def _place(self, shape: tuple[int, ...]) -> None:
         """The map's box for an image of ``shape``: its aspect kept, at the top of the room left."""
@@ -121,20 +122,21 @@ class HeatMap:
 
     def save(self, path: Path, values: np.ndarray, title: str, outline: np.ndarray | None = None) -> None:
         """:meth:`show` ``values`` and write the figure to ``path`` (the outline for this figure only)."""
-        contour = self.show(values, title, outline)
-        try:
-            self._draw(contour)
-            Path(path).write_bytes(io.png_bytes(np.asarray(self.fig.canvas.buffer_rgba())))
-        finally:
-            if contour is not None:
-                contour.remove()
+        with self._lock:
+            contour = self.show(values, title, outline)
+            try:
+                self._draw(contour)
+                Path(path).write_bytes(io.png_bytes(np.asarray(self.fig.canvas.buffer_rgba())))
+            finally:
+                if contour is not None:
+                    contour.remove()
 
 
 class HeatMaps:
     """A sweep's two heat maps, each on its scale for every run: the relative error on a log scale
     from ``ERROR_MIN`` to ``error_max``, the FLIP map on a linear one from 0 to ``flip_max``
     (FLIP's own colour map and range when 1). Built when first drawn (a quarter of a second);
-    :meth:`shared` gives every group of a process the same ones. One thread draws at a time."""
+    :meth:`shared` gives every group of a process the same ones."""
 
     _shared: dict[tuple[float, float], HeatMaps] = {}
 
@@ -142,7 +144,6 @@ class HeatMaps:
         self.error_max, self.flip_max = error_max, flip_max
         self._error: HeatMap | None = None
         self._flip: HeatMap | None = None
-        self.lock = threading.Lock()
 
     @classmethod
     def shared(cls, *, error_max: float = 1.0, flip_max: float = 1.0) -> HeatMaps:
@@ -194,8 +195,8 @@ class ReferenceFiles:
 def error_image_jobs(folder: Path, stem: str, image: np.ndarray, reference: ReferenceFiles, *, threshold: float,
                      max_size: int, flip_map: np.ndarray, maps: HeatMaps,
                      attributes: dict[str, Any] | None = None) -> list[Callable[[], None]]:
-    """The files of :func:`save_error_images` as jobs, one or two files each, to run in this order
-    (on one thread: ``maps`` draws one figure at a time); ``folder`` is made here."""
+    """The files of :func:`save_error_images` as jobs of one or two files each, to run in any
+    order on any thread; ``folder`` is made here."""
     folder.mkdir(parents=True, exist_ok=True)
     title = "\n".join(textwrap.wrap(stem.replace("_", " "), 48))
     return [functools.partial(_write_reference, folder / f"{stem}_reference.png", reference),
@@ -218,9 +219,8 @@ def _save_error(folder: Path, stem: str, image: np.ndarray, reference: Reference
     shown = _downsample(rel, max_size)
     shown = np.where(np.isnan(shown), np.nan, np.maximum(shown, ERROR_MIN / 2))  # exact pixels: under, not "bad"
     edges = "\n(cyan: shadow edges, measured apart)" if reference.shadow_edge.any() else ""
-    with maps.lock:
-        maps.error.save(folder / f"{stem}_error.png", shown, f"relative error vs reference{edges}\n{title}",
-                        outline=_downsample(reference.shadow_edge, max_size))
+    maps.error.save(folder / f"{stem}_error.png", shown, f"relative error vs reference{edges}\n{title}",
+                    outline=_downsample(reference.shadow_edge, max_size))
 
 
 def save_error_images(folder: Path, stem: str, image: np.ndarray, reference: np.ndarray, mask: np.ndarray, *,
@@ -245,7 +245,7 @@ def save_error_images(folder: Path, stem: str, image: np.ndarray, reference: np.
     if flip_map is None:
         flip_map = flip(image, reference, mask, exposure=flip_exposure)[1]
     files = ReferenceFiles(reference, mask, silhouette=silhouette, mismatch=mismatch, shadow_edge=shadow_edge,
-                              max_size=max_size, exposure=exposure)
+                           max_size=max_size, exposure=exposure)
     for job in error_image_jobs(folder, stem, image, files, threshold=threshold, max_size=max_size,
                                 flip_map=flip_map, maps=maps, attributes=attributes):
         job()
@@ -257,9 +257,8 @@ def save_flip_map(path: Path, flip_map: np.ndarray, mask: np.ndarray, *, title: 
     and range when 1), the same for every run of a sweep; pixels outside ``mask`` (not averaged
     into ``flip_mean``) in blue. ``maps``: the sweep's heat maps (else built for this call)."""
     maps = maps or HeatMaps(flip_max=flip_max)
-    with maps.lock:
-        maps.flip.save(path, np.where(_downsample(mask, max_size), _downsample(flip_map, max_size), np.nan),
-                       f"FLIP vs reference\n{title}")
+    maps.flip.save(path, np.where(_downsample(mask, max_size), _downsample(flip_map, max_size), np.nan),
+                   f"FLIP vs reference\n{title}")
 
 
 def warn_clipping(df: pd.DataFrame) -> str | None:
