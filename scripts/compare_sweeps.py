@@ -49,10 +49,17 @@ def read(path: Path) -> pd.DataFrame:
 
 
 def _untimed(stats: str) -> str:
-    """A ``method_stats`` cell without its wall times (keys ending in ``_ms``, timings like ``time_ms``)."""
-    if not stats:
-        return stats
-    return json.dumps({k: v for k, v in json.loads(stats).items() if not k.endswith("_ms")}, sort_keys=True)
+    """A ``method_stats`` cell (a run's, or a list of a camera path's frames') without its wall
+    times (keys ending in ``_ms``, timings like ``time_ms``)."""
+    return json.dumps(_without_ms(json.loads(stats)), sort_keys=True) if stats else stats
+
+
+def _without_ms(value: object) -> object:
+    if isinstance(value, dict):
+        return {k: _without_ms(v) for k, v in value.items() if not k.endswith("_ms")}
+    if isinstance(value, list):
+        return [_without_ms(v) for v in value]
+    return value
 
 
 def numbers(column: pd.Series) -> np.ndarray | None:

@@ -10,7 +10,8 @@ cd "$ROOT"
 rm -rf results/paper results/bench
 shadelab bench
 shadelab paper
-for name in quick density specular bunny beyond ggx mitsuba analytic field shadows; do
+SWEEPS="quick density specular bunny beyond ggx mitsuba analytic field shadows"
+for name in $SWEEPS; do
   # Start clean (stale plots and images would linger), but keep the ground-truth cache.
   find "results/$name" -mindepth 1 -maxdepth 1 ! -name cache -exec rm -rf {} + 2>/dev/null || true
   shadelab run "configs/$name.yaml" --no-progress
@@ -19,3 +20,6 @@ shadelab report results/quick
 shadelab table results/quick/results.csv --by n --columns mean_rel_err,p99_rel_err,exact_evals_per_px,frame_speedup,speedup \
   --into README.md --marker quick
 shadelab embed results/paper/readme_section.md --into README.md --marker paper
+# where each sweep's time went, from the manifests just written
+python scripts/phase_table.py $SWEEPS > results/phases.md
+shadelab embed results/phases.md --into README.md --marker phases

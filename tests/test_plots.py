@@ -4,6 +4,8 @@ errors for bad ones."""
 
 from __future__ import annotations
 
+from io import BytesIO
+
 import logging
 import re
 import subprocess
@@ -15,13 +17,14 @@ import numpy as np
 import OpenEXR
 import pandas as pd
 import pytest
+from PIL import Image
 import yaml
 
 from experiments import cli
 
 from experiments.outputs import plots
 from experiments.config import ConfigError, load_config
-from experiments.outputs.images import save_error_images, warn_clipping
+from experiments.outputs.images import ReferenceFiles, save_error_images, warn_clipping
 from experiments.outputs.tables import load_results, render
 from shadelib.measure import io
 
@@ -232,6 +235,11 @@ def test_clipped_fraction_and_exposure(tmp_path: Path) -> None:
     assert io.write_png(tmp_path / "a.png", image) == 0.5
     assert io.write_png(tmp_path / "b.png", image, exposure=0.4) == 0.0
     assert io.clipped_fraction(np.zeros((2, 2, 3))) == 0.0
+    with pytest.raises(ValueError, match=r"a linear \(H, W, 3\) image, not one of shape \(4, 4\)"):
+        io.write_png(tmp_path / "c.png", np.ones((4, 4)))
+    assert not (tmp_path / "c.png").exists()
+    with pytest.raises(ValueError, match=r"\(H, W, 3\) or \(H, W, 4\) uint8 image, not float64 \(4, 4, 3\)"):
+        io.png_bytes(np.ones((4, 4, 3)))
     a, b = (matplotlib.image.imread(tmp_path / f"{n}.png") for n in "ab")
     assert a[1, 0, 0] == 1.0 and b[1, 0, 0] < 1.0 and b[0, 0, 0] < a[0, 0, 0]
 
@@ -314,6 +322,19 @@ def test_exr_masks_are_half_and_read_back_as_float32(tmp_path: Path) -> None:
     assert all(c.dtype == np.float32 for c in channels.values())
     assert channels["interior"].sum() == 300 * 300 - 7
     assert np.array_equal(channels["R"], rgb[..., 0].astype(np.float32))
+
+
+def test_reference_files_channels_are_its_masks_as_half() -> None:
+    rng = np.random.default_rng(4)
+    interior, silhouette = rng.random((33, 20)) < 0.5, rng.random((33, 20)) < 0.1
+    files = ReferenceFiles(rng.random((33, 20, 3)), interior, silhouette=silhouette[:, ::-1], max_size=17)
+    channels = files.channels()
+    assert list(channels) == ["interior", "silhouette", "mismatch", "shadow_edge"]
+    assert all(c.dtype == np.float16 and c.shape == (33, 20) for c in channels.values())
+    assert np.array_equal(channels["interior"], interior.astype(np.float16))
+    assert np.array_equal(channels["silhouette"], silhouette[:, ::-1].astype(np.float16))  # a strided view
+    assert not channels["mismatch"].any() and not channels["shadow_edge"].any()
+    assert Image.open(BytesIO(files.png)).size == (10, 17)  # every other pixel: at most 17 a side
 
 
 def test_image_rows(out: Path, df: pd.DataFrame) -> None:

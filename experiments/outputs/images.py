@@ -45,7 +45,7 @@ def png_clipped(image: np.ndarray, *, max_size: int, exposure: float = 1.0) -> f
 
 class HeatMap:
     """One heat-map figure (the map, its colour bar, a title) laid out once and redrawn for each
-    run: only the map and the title change. The layout is fixed in inches, so a figure costs one
+    run: only the map, its outline and the title change. The layout is fixed in inches, so a figure costs one
     draw (a constrained layout or a tight bounding box would cost several)."""
 
     SIZE = (4.3, 4.0)  # inches
@@ -148,7 +148,10 @@ class HeatMaps:
     @classmethod
     def shared(cls, *, error_max: float = 1.0, flip_max: float = 1.0) -> HeatMaps:
         """This process's heat maps on these scales (made on first use)."""
-        return cls._shared.setdefault((error_max, flip_max), cls(error_max=error_max, flip_max=flip_max))
+        key = (error_max, flip_max)
+        if key not in cls._shared:
+            cls._shared[key] = cls(error_max=error_max, flip_max=flip_max)
+        return cls._shared[key]
 
     @property
     def error(self) -> HeatMap:
@@ -170,9 +173,9 @@ class HeatMaps:
 
 class ReferenceFiles:
     """What the files of every run measured against one reference share: the reference ``image``,
-    its ``interior`` and ``shadow_edge`` masks (the relative error's pixels), and, each made once
-    when first used (on the thread that writes the files), its PNG file (downsampled to
-    ``max_size``, at ``exposure``) and its four masks as the EXR's HALF channels."""
+    its four masks (``interior`` and ``shadow_edge``: the relative error's pixels) and its PNG
+    file (downsampled to ``max_size``, at ``exposure``), made once when first used (on the thread
+    that writes the files)."""
 
     def __init__(self, image: np.ndarray, interior: np.ndarray, *, silhouette: np.ndarray, max_size: int,
                  exposure: float = 1.0, mismatch: np.ndarray | None = None,
@@ -187,17 +190,26 @@ class ReferenceFiles:
     def png(self) -> bytes:
         return io.encode_png(_downsample(self.image, self.max_size), exposure=self.exposure)[0]
 
-    @functools.cached_property
     def channels(self) -> dict[str, np.ndarray]:
-        return {name: mask.astype(np.float16) for name, mask in self._masks.items()}
+        """The masks as the EXR's HALF channels (made for each file: kept, they would hold memory
+        for the group's life)."""
+        return {name: _half(mask) for name, mask in self._masks.items()}
+
+
+_HALF_ONE = np.float16(1.0).view(np.uint16)
+
+
+def _half(mask: np.ndarray) -> np.ndarray:
+    """A boolean mask as float16 0 and 1, by the bits of 1.0: the same values as ``astype``, which
+    goes through float and takes 40 times longer (31 ms at 2048²)."""
+    return (np.asarray(mask, dtype=bool).view(np.uint8).astype(np.uint16) * _HALF_ONE).view(np.float16)
 
 
 def error_image_jobs(folder: Path, stem: str, image: np.ndarray, reference: ReferenceFiles, *, threshold: float,
                      max_size: int, flip_map: np.ndarray, maps: HeatMaps,
                      attributes: dict[str, Any] | None = None) -> list[Callable[[], None]]:
     """The files of :func:`save_error_images` as jobs of one or two files each, to run in any
-    order on any thread; ``folder`` is made here."""
-    folder.mkdir(parents=True, exist_ok=True)
+    order; each makes ``folder`` if it is not there."""
     title = "\n".join(textwrap.wrap(stem.replace("_", " "), 48))
     return [functools.partial(_write_reference, folder / f"{stem}_reference.png", reference),
             functools.partial(_save_error, folder, stem, image, reference, threshold=threshold, max_size=max_size,
@@ -207,14 +219,16 @@ def error_image_jobs(folder: Path, stem: str, image: np.ndarray, reference: Refe
 
 
 def _write_reference(path: Path, reference: ReferenceFiles) -> None:
+    path.parent.mkdir(parents=True, exist_ok=True)
     path.write_bytes(reference.png)
 
 
 def _save_error(folder: Path, stem: str, image: np.ndarray, reference: ReferenceFiles, *, threshold: float,
                 max_size: int, title: str, maps: HeatMaps, attributes: dict[str, Any] | None) -> None:
     """``stem.exr`` and ``stem_error.png``, which share the relative error."""
+    folder.mkdir(parents=True, exist_ok=True)
     rel = relative_error_map(image, reference.image, reference.interior | reference.shadow_edge, threshold=threshold)
-    io.write_exr(folder / f"{stem}.exr", image, extra={**reference.channels, "rel_err": np.nan_to_num(rel, nan=0.0)},
+    io.write_exr(folder / f"{stem}.exr", image, extra={**reference.channels(), "rel_err": np.nan_to_num(rel, nan=0.0)},
                  attributes=attributes)
     shown = _downsample(rel, max_size)
     shown = np.where(np.isnan(shown), np.nan, np.maximum(shown, ERROR_MIN / 2))  # exact pixels: under, not "bad"
@@ -257,6 +271,7 @@ def save_flip_map(path: Path, flip_map: np.ndarray, mask: np.ndarray, *, title: 
     and range when 1), the same for every run of a sweep; pixels outside ``mask`` (not averaged
     into ``flip_mean``) in blue. ``maps``: the sweep's heat maps (else built for this call)."""
     maps = maps or HeatMaps(flip_max=flip_max)
+    path.parent.mkdir(parents=True, exist_ok=True)
     maps.flip.save(path, np.where(_downsample(mask, max_size), _downsample(flip_map, max_size), np.nan),
                    f"FLIP vs reference\n{title}")
 

@@ -52,6 +52,15 @@ def add(total: dict[str, float], part: Mapping[str, float]) -> None:
         total[name] = total.get(name, 0.0) + value
 
 
+def phase_cells(phases: Mapping[str, float], unit: str = "", background: str = "") -> list[str]:
+    """Each phase's seconds in :data:`PHASES`' order, ``unit`` after each number (``1.2 s``);
+    images with their background seconds, if any, and ``background`` after them (``1.2 (+1.3)``)."""
+    cells = [f"{phases.get(name, 0.0):.1f}{unit}" for name in PHASES]
+    if seconds := phases.get("images_background", 0.0):
+        cells[list(PHASES).index("images")] += f" (+{seconds:.1f}{unit}{background})"
+    return cells
+
+
 def phase_line(phases: Mapping[str, float], wall: float, *, summed_over_workers: bool = False) -> str:
     """``time: 6.1 s: G-buffers 0.1 s, ..., tables and plots 1.2 s, other 0.4 s``: one line.
 
@@ -59,10 +68,8 @@ def phase_line(phases: Mapping[str, float], wall: float, *, summed_over_workers:
     phases ``summed_over_workers`` (a Dask cluster) they may add up to more than ``wall`` and
     ``other`` is left out.
     """
-    parts = [f"{label} {phases.get(name, 0.0):.1f} s" for name, label in PHASES.items()]
-    background = phases.get("images_background", 0.0)
-    if background:
-        parts[list(PHASES).index("images")] += f" (+{background:.1f} s in the background)"
+    cells = phase_cells(phases, " s", " in the background")
+    parts = [f"{label} {cell}" for label, cell in zip(PHASES.values(), cells)]
     if summed_over_workers:
         return f"time: {wall:.1f} s; summed over the workers: " + ", ".join(parts)
     other = wall - sum(phases.get(name, 0.0) for name in PHASES)

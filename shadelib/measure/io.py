@@ -76,6 +76,8 @@ def read_exr_header(path: str | Path) -> dict[str, Any]:
 
 def png_bytes(rgb8: np.ndarray) -> bytes:
     """An ``(H, W, 3)`` or ``(H, W, 4)`` uint8 image as PNG file contents (RGB; an alpha channel is dropped)."""
+    if rgb8.ndim != 3 or rgb8.shape[-1] not in (3, 4) or rgb8.dtype != np.uint8:
+        raise ValueError(f"a PNG is made of an (H, W, 3) or (H, W, 4) uint8 image, not {rgb8.dtype} {rgb8.shape}")
     buffer = BytesIO()
     Image.fromarray(np.ascontiguousarray(rgb8[..., :3])).save(buffer, format="png", compress_level=PNG_LEVEL)
     return buffer.getvalue()
@@ -84,6 +86,8 @@ def png_bytes(rgb8: np.ndarray) -> bytes:
 def encode_png(image: np.ndarray, *, exposure: float = 1.0) -> tuple[bytes, float]:
     """A linear ``(H, W, 3)`` image times ``exposure`` as 8-bit sRGB PNG file contents (values
     above 1 clip), and the fraction of lit pixels that clipped (see :func:`clipped_fraction`)."""
+    if np.ndim(image) != 3 or np.shape(image)[-1] != 3:
+        raise ValueError(f"a PNG is made of a linear (H, W, 3) image, not one of shape {np.shape(image)}")
     exposed = image * exposure
     return png_bytes((srgb_encode(exposed) * 255 + 0.5).astype(np.uint8)), clipped_fraction(exposed)
 
