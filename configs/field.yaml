@@ -31,7 +31,7 @@ sweep:
   sensitivity: [0.25, 0.5]        # cas
 ref: [phong, ground_truth]
 metrics: {jod: true}
-timing: {warmup: 1, repeats: 3}
+timing: {warmup: 2, repeats: 10}   # with 3 repeats a DACS speed-up moved by up to 49 % between sweeps, with 10 by 16 %
 images:
   select:                         # at 512² a frame's files take ~2.5 MB: four methods of the torus
     - {scene: torus, method: segment, k: 2}
