@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 # Regenerates every committed result under results/ and the generated parts of README.md, in one
-# process per command, one after the other (timings need the machine to themselves). About 12 minutes
-# on 2 cores (2-core AMD EPYC: bench 2.9 min, the ten sweeps 6.1 min with field at 512² 3.5 of them).
+# process per command, one after the other (timings need the machine to themselves). About 13 minutes
+# on 2 cores (2-core AMD EPYC: bench 2.9 min, the ten sweeps 6.5 min with field at 512² 4 of them).
 # configs/field.yaml's JOD needs the `vdp` extra, so it is installed here.
 set -euo pipefail
 export SHADELAB_EXTRAS="${SHADELAB_EXTRAS:-dev,vdp}"
