@@ -13,6 +13,12 @@ Rows are matched by ``run_id`` and ``ref``; both files must hold the same rows. 
 
 Prints one line per column that differs (and a summary); exit status 0 when everything
 agrees, 1 when a column differs, 2 for files that cannot be compared.
+
+    python scripts/compare_sweeps.py A/results.csv B/results.csv --timings
+
+also prints, per method, how far the timings moved from the first sweep to the second (B / A
+for each run: median, smallest, largest), e.g. for two sweeps of one config on one machine:
+how far its speed-ups can be trusted there. Timings never change the exit status.
 """
 
 from __future__ import annotations
@@ -33,6 +39,8 @@ VARIABLE = frozenset({
 #: Columns compared to an absolute tolerance (``--tol``).
 CLOSE = frozenset({"flip_mean", "worst_flip_mean", "ssim", "de2000_mean", "de2000_p95", "de2000_max", "jod"})
 KEY = ["run_id", "ref"]
+#: Timing columns whose movement ``--timings`` reports.
+SPREAD = ("speedup", "frame_speedup", "time_ms")
 
 
 def read(path: Path) -> pd.DataFrame:
@@ -105,11 +113,34 @@ def compare(old: pd.DataFrame, new: pd.DataFrame, tol: float) -> list[str]:
     return problems
 
 
+def timing_spread(old: pd.DataFrame, new: pd.DataFrame) -> pd.DataFrame:
+    """Per method (rows) and timing column of :data:`SPREAD` (columns: its median, smallest and
+    largest NEW / OLD ratio), over the runs both sweeps have, each run once (a run's timings
+    repeat on its rows for each reference); ``runs``: how many."""
+    rows = old.index.intersection(new.index)
+    rows = rows[~rows.get_level_values("run_id").duplicated()]
+    methods = old.loc[rows, "method"].to_numpy()
+    ratios = {}
+    for name in SPREAD:
+        a = numbers(old.loc[rows, name]) if name in old else None
+        b = numbers(new.loc[rows, name]) if name in new else None
+        if a is not None and b is not None:
+            with np.errstate(divide="ignore", invalid="ignore"):
+                ratios[name] = pd.Series(b / a, index=methods)
+    if not ratios:
+        return pd.DataFrame()
+    table = pd.concat({name: r.groupby(level=0).agg(["median", "min", "max"]) for name, r in ratios.items()}, axis=1)
+    table[("runs", "")] = pd.Series(methods).value_counts()
+    return table
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("old", type=Path)
     parser.add_argument("new", type=Path)
     parser.add_argument("--tol", type=float, default=1e-3, help="absolute tolerance of " + ", ".join(sorted(CLOSE)))
+    parser.add_argument("--timings", action="store_true",
+                        help="also print how far each method's timings moved (NEW / OLD per run)")
     args = parser.parse_args(argv)
     try:
         old, new = read(args.old), read(args.new)
@@ -124,6 +155,11 @@ def main(argv: list[str] | None = None) -> int:
     compared = len(old.columns.intersection(new.columns).difference(VARIABLE))
     print(f"{len(old.index.intersection(new.index))} rows, {compared} columns compared: "
           + (f"{len(problems)} differences" if problems else "the same"))
+    if args.timings:
+        spread = timing_spread(old, new)
+        print("timings, NEW / OLD per run:" if len(spread) else "timings: no timing column in both sweeps")
+        if len(spread):
+            print(spread.to_string(float_format="{:.2f}".format))
     return 1 if problems else 0
 
 

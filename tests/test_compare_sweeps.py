@@ -41,3 +41,23 @@ def test_a_moved_error_or_frame_statistic_is_a_difference(tmp_path: Path, capsys
     moved.to_csv(tmp_path / "moved.csv", index=False)
     assert compare_sweeps.main([str(old), str(tmp_path / "moved.csv")]) == 1
     assert "method_stats: 1 rows differ" in capsys.readouterr().out
+
+
+def test_timings_report_how_far_each_methods_timings_moved(tmp_path: Path, capsys) -> None:
+    """Per method, NEW / OLD per run, each run once however many references it has."""
+    def sweep(path: Path, times: dict[str, float]) -> Path:
+        rows = [{"run_id": run, "ref": ref, "method": run[0] == "s" and "segment" or "phong",
+                 "mean_rel_err": 0.1, "time_ms": ms, "speedup": 1.0 / ms}
+                for run, ms in times.items() for ref in ("phong", "ground_truth")]
+        pd.DataFrame(rows).to_csv(path, index=False)
+        return path
+
+    old = sweep(tmp_path / "a.csv", {"s1": 1.0, "s2": 2.0, "p1": 4.0})
+    new = sweep(tmp_path / "b.csv", {"s1": 1.5, "s2": 2.0, "p1": 4.0})
+    assert compare_sweeps.main([str(old), str(new), "--timings"]) == 0  # timings never fail a comparison
+    lines = capsys.readouterr().out.splitlines()
+    segment = next(line.split() for line in lines if line.startswith("segment"))
+    phong = next(line.split() for line in lines if line.startswith("phong"))
+    # speedup median/min/max, time_ms median/min/max, runs
+    assert segment == ["segment", "0.83", "0.67", "1.00", "1.25", "1.00", "1.50", "2"]
+    assert phong == ["phong", "1.00", "1.00", "1.00", "1.00", "1.00", "1.00", "1"]
