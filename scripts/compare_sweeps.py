@@ -119,6 +119,8 @@ def timing_spread(old: pd.DataFrame, new: pd.DataFrame) -> pd.DataFrame:
     repeat on its rows for each reference); ``runs``: how many."""
     rows = old.index.intersection(new.index)
     rows = rows[~rows.get_level_values("run_id").duplicated()]
+    if not len(rows) or "method" not in old:
+        return pd.DataFrame()
     methods = old.loc[rows, "method"].to_numpy()
     ratios = {}
     for name in SPREAD:
@@ -130,7 +132,7 @@ def timing_spread(old: pd.DataFrame, new: pd.DataFrame) -> pd.DataFrame:
     if not ratios:
         return pd.DataFrame()
     table = pd.concat({name: r.groupby(level=0).agg(["median", "min", "max"]) for name, r in ratios.items()}, axis=1)
-    table[("runs", "")] = pd.Series(methods).value_counts()
+    table[("runs", "")] = next(iter(ratios.values())).notna().groupby(level=0).sum()
     return table
 
 
@@ -157,7 +159,8 @@ def main(argv: list[str] | None = None) -> int:
           + (f"{len(problems)} differences" if problems else "the same"))
     if args.timings:
         spread = timing_spread(old, new)
-        print("timings, NEW / OLD per run:" if len(spread) else "timings: no timing column in both sweeps")
+        print("timings, NEW / OLD per run:" if len(spread)
+              else "timings: nothing to compare (no common runs, no method column or no timing column in both)")
         if len(spread):
             print(spread.to_string(float_format="{:.2f}".format))
     return 1 if problems else 0

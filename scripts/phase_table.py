@@ -19,15 +19,22 @@ from experiments.sweep.phases import PHASES, phase_cells, phase_line
 ROOT = Path(__file__).resolve().parent.parent
 
 
-def last_session(name: str) -> dict:
-    """The last session of ``name``'s manifest; a clear error where there is none or it did not end."""
-    path = ROOT / "results" / name / "manifest.json"
+def last_session(path: Path) -> dict:
+    """The last session of the manifest at ``path``; a clear error where there is none or it did not end."""
     if not path.is_file():
-        raise SystemExit(f"phase_table: {path} does not exist (run `shadelab run configs/{name}.yaml` first)")
-    sessions = json.loads(path.read_text()).get("sessions") or [{}]
-    session = sessions[-1]
-    if not {"phases", "runs_done", "wall_s"} <= set(session):
-        raise SystemExit(f"phase_table: {path}: its last session did not end (no phases, runs_done or wall_s)")
+        config = f"configs/{path.parent.name}.yaml"
+        raise SystemExit(f"phase_table: {path} does not exist (run `shadelab run {config}` first)")
+    try:
+        manifest = json.loads(path.read_text())
+    except (OSError, ValueError) as exc:
+        raise SystemExit(f"phase_table: {path}: not readable as JSON ({exc})") from None
+    sessions = manifest.get("sessions") if isinstance(manifest, dict) else None
+    session = sessions[-1] if isinstance(sessions, list) and sessions else None
+    ended = (isinstance(session, dict) and isinstance(session.get("phases"), dict)
+             and all(isinstance(v, (int, float)) for v in session["phases"].values())
+             and isinstance(session.get("wall_s"), (int, float)) and isinstance(session.get("runs_done"), int))
+    if not ended:
+        raise SystemExit(f"phase_table: {path}: no ended session (one with numbers for phases, runs_done, wall_s)")
     return session
 
 
@@ -39,7 +46,7 @@ def row(name: str, session: dict) -> str:
 def main(names: list[str]) -> None:
     if not names:
         raise SystemExit(__doc__.strip().splitlines()[2].strip())
-    sessions = {name: last_session(name) for name in names}
+    sessions = {name: last_session(ROOT / "results" / name / "manifest.json") for name in names}
     first = sessions[names[0]]
     print(f"```\n{phase_line(first['phases'], first['wall_s'])}\n```\n")
     labels = [label.replace("images", "images (+ background)") for label in PHASES.values()]

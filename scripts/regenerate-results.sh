@@ -21,5 +21,6 @@ shadelab table results/quick/results.csv --by n --columns mean_rel_err,p99_rel_e
   --into README.md --marker quick
 shadelab embed results/paper/readme_section.md --into README.md --marker paper
 # where each sweep's time went, from the manifests just written
-python scripts/phase_table.py $SWEEPS > results/phases.md
+python scripts/phase_table.py $SWEEPS > results/phases.md.new  # an error keeps the last table
+mv results/phases.md.new results/phases.md
 shadelab embed results/phases.md --into README.md --marker phases

@@ -61,3 +61,11 @@ def test_timings_report_how_far_each_methods_timings_moved(tmp_path: Path, capsy
     # speedup median/min/max, time_ms median/min/max, runs
     assert segment == ["segment", "0.83", "0.67", "1.00", "1.25", "1.00", "1.50", "2"]
     assert phong == ["phong", "1.00", "1.00", "1.00", "1.00", "1.00", "1.00", "1"]
+
+
+def test_timings_of_sweeps_without_common_runs_say_so(tmp_path: Path, capsys) -> None:
+    old = _sweep(tmp_path / "old.csv", choice_ms=1.0, error=0.25)
+    other = pd.read_csv(old, keep_default_na=False).assign(run_id=lambda d: d["run_id"] + "x")
+    other.to_csv(tmp_path / "other.csv", index=False)
+    compare_sweeps.main([str(old), str(tmp_path / "other.csv"), "--timings"])
+    assert "timings: nothing to compare (no common runs" in capsys.readouterr().out

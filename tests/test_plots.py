@@ -24,7 +24,7 @@ from experiments import cli
 
 from experiments.outputs import plots
 from experiments.config import ConfigError, load_config
-from experiments.outputs.images import ReferenceFiles, save_error_images, warn_clipping
+from experiments.outputs.images import ReferenceFiles, _half, save_error_images, warn_clipping
 from experiments.outputs.tables import load_results, render
 from shadelib.measure import io
 
@@ -334,6 +334,8 @@ def test_reference_files_channels_are_its_masks_as_half() -> None:
     assert np.array_equal(channels["interior"], interior.astype(np.float16))
     assert np.array_equal(channels["silhouette"], silhouette[:, ::-1].astype(np.float16))  # a strided view
     assert not channels["mismatch"].any() and not channels["shadow_edge"].any()
+    odd = np.frombuffer(bytes([0, 2, 255, 1]), dtype=bool)  # True stored as other bytes than 1
+    assert np.array_equal(_half(odd), np.array([0, 1, 1, 1], dtype=np.float16))
     assert Image.open(BytesIO(files.png)).size == (10, 17)  # every other pixel: at most 17 a side
 
 

@@ -202,7 +202,9 @@ _HALF_ONE = np.float16(1.0).view(np.uint16)
 def _half(mask: np.ndarray) -> np.ndarray:
     """A boolean mask as float16 0 and 1, by the bits of 1.0: the same values as ``astype``, which
     goes through float and takes 40 times longer (31 ms at 2048²)."""
-    return (np.asarray(mask, dtype=bool).view(np.uint8).astype(np.uint16) * _HALF_ONE).view(np.float16)
+    ones = np.asarray(mask, dtype=bool).view(np.uint8).astype(np.uint16)
+    np.minimum(ones, 1, out=ones)  # a bool array viewed from other bytes may hold 2..255 for True
+    return (ones * _HALF_ONE).view(np.float16)
 
 
 def error_image_jobs(folder: Path, stem: str, image: np.ndarray, reference: ReferenceFiles, *, threshold: float,
