@@ -73,6 +73,25 @@ def test_bench_command_writes_its_reports(tmp_path: Path) -> None:
     # bench.md names the CPU, ISA and packet width its figures hold on, and what moves with them.
     assert f"on **{machine.machine_line(facts)}**" in text and f"{facts['llvm_vector_width']} floats per packet" in text
     assert "## On another CPU" in text and "blockseg" in text.split("## On another CPU")[1].split("## Targets")[0]
+    # --report-only writes bench.md again from the run's files, timing nothing: the same report
+    # (a number may differ in its last digit: bench.csv holds 6)
+    (out / "bench.md").unlink()
+    assert main(["bench", "--report-only", "--out", str(out)]) == 0
+    again = (out / "bench.md").read_text()
+    headings = [line for line in text.splitlines() if line.startswith("#")]
+    assert [line for line in again.splitlines() if line.startswith("#")] == headings
+    assert len(again.splitlines()) == len(text.splitlines()) and "## Targets" in again
+
+
+def test_report_only_without_a_runs_files_is_one_line(tmp_path: Path, capsys) -> None:
+    assert main(["bench", "--report-only", "--out", str(tmp_path)]) == 2
+    err = capsys.readouterr().err
+    assert f"--report-only: {tmp_path / 'bench.csv'}, {tmp_path / 'manifest.json'} not found" in err
+    (tmp_path / "bench.csv").write_text("method\nphong\n")
+    (tmp_path / "manifest.json").write_text("{}")
+    assert main(["bench", "--report-only", "--out", str(tmp_path)]) == 2
+    assert "not a bench run's files (KeyError: 'plan')" in capsys.readouterr().err
+    assert not (tmp_path / "bench.md").exists()
 
 
 @pytest.mark.parametrize(("flags", "bar"), [([], False), (["--progress"], True)], ids=["default", "forced"])

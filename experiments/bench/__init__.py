@@ -15,7 +15,9 @@ pixel against a thread per segment, and floors: the powers and gathers alone),
 ``crossover`` and ``terminator`` (shadow rays, :mod:`experiments.bench.shadows`).
 
 Outputs in ``--out`` (``results/bench``): ``bench.csv``, ``compiles.csv``, ``terminator.csv``,
-``bench.md``, ``manifest.json`` and ``plots/``.
+``bench.md``, ``manifest.json`` and ``plots/``. ``--report-only`` writes ``bench.md`` again from
+the first three and the manifest, timing nothing: for its prose (``findings.md``, ``cpus.md``);
+its numbers are then those of ``bench.csv`` (written to 6 digits), a last digit may differ.
 """
 
 from __future__ import annotations
@@ -56,6 +58,8 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--backend", help="llvm_ad_rgb (default) or cuda_ad_rgb")
     p.add_argument("--progress", action=argparse.BooleanOptionalAction, default=None,
                    help="a progress bar (default: only when stdout and stderr are terminals, and not with -q)")
+    p.add_argument("--report-only", action="store_true",
+                   help="write OUT/bench.md again from OUT's bench.csv, compiles.csv and manifest.json (times nothing)")
     p.set_defaults(func=cmd_bench)
 
 
@@ -90,6 +94,9 @@ def make_plan(args: argparse.Namespace) -> Plan:
 def cmd_bench(args: argparse.Namespace) -> int:
     from ..exits import EXIT_INTERRUPTED, EXIT_OK, EXIT_USAGE
 
+    if args.report_only:
+        rewrite_report(Path(args.out))
+        return EXIT_OK
     plan = make_plan(args)
     import shadelib as sl
 
@@ -141,3 +148,29 @@ def run_bench(plan: Plan, out: Path, *, progress: bool = True, quick: bool = Fal
     }, indent=2, default=str) + "\n")
     log.info(f"bench: {len(df)} rows in {wall_s:.0f} s -> {out / 'bench.md'}")
     return df
+
+
+def rewrite_report(out: Path) -> Path:
+    """``out/bench.md`` written again from the run's files in ``out`` (see ``--report-only``)."""
+    from ..exits import UsageError
+
+    files = {name: out / name for name in ("bench.csv", "manifest.json")}
+    missing = [str(path) for path in files.values() if not path.is_file()]
+    if missing:
+        raise UsageError(f"--report-only: {', '.join(missing)} not found (a `shadelab bench --out {out}` writes them)")
+    try:
+        run = json.loads(files["manifest.json"].read_text())
+        plan = Plan(**{key: _tuples(value) for key, value in run["plan"].items()})
+        df = pd.read_csv(files["bench.csv"])
+        compiles = pd.read_csv(out / "compiles.csv") if (out / "compiles.csv").is_file() else pd.DataFrame()
+        text = markdown(df, compiles, plan, run["machine"], run["wall_s"], run["quick"])
+    except (ValueError, KeyError, TypeError) as exc:
+        raise UsageError(f"--report-only: {out}: not a bench run's files ({type(exc).__name__}: {exc})") from None
+    (out / "bench.md").write_text(text)
+    log.info(f"bench: {out / 'bench.md'} written again from {files['bench.csv']}")
+    return out / "bench.md"
+
+
+def _tuples(value):
+    """JSON's lists as the plan's tuples."""
+    return tuple(_tuples(v) for v in value) if isinstance(value, list) else value
