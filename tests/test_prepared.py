@@ -72,6 +72,20 @@ def test_the_flip_map_is_the_one_shot_map_inside_the_region_and_nan_outside(rend
     assert np.array_equal(got[mask], full[mask]) and np.isnan(got[~mask]).all()
 
 
+@pytest.mark.parametrize("measured", [("interior",), ("interior", "sparse"), ("sparse", "silhouette")])
+def test_the_relative_error_map_is_the_one_shot_map_over_its_regions(renders, measured) -> None:
+    """Before or after the errors (which measure the same values), over one region or a union."""
+    image = renders["images"][1].astype(np.float32)
+    union = np.logical_or.reduce([renders["regions"][name] for name in measured])
+    expected = metrics.relative_error_map(image, renders["reference"], union, threshold=0.01)
+    prepared = PreparedReference(renders["reference"], renders["regions"], threshold=0.01)
+    fresh, measured_first = Comparison(image, prepared), Comparison(image, prepared)
+    for name in measured:
+        measured_first.errors(name)
+    for compared in (fresh, measured_first):
+        assert np.array_equal(compared.relative_error_map(measured), expected, equal_nan=True)
+
+
 def test_pixel_subsets_give_the_full_maps_values(renders) -> None:
     reference, image = renders["reference"], renders["images"][0]
     pixels = np.flatnonzero(renders["regions"]["sparse"])[::-1].copy()  # any order, not only row-major

@@ -173,9 +173,9 @@ class HeatMaps:
 
 class ReferenceFiles:
     """What the files of every run measured against one reference share: the reference ``image``,
-    its four masks (``interior`` and ``shadow_edge``: the relative error's pixels) and its PNG
-    file (downsampled to ``max_size``, at ``exposure``), made once when first used (on the thread
-    that writes the files)."""
+    its four masks (``interior`` for the FLIP map, ``shadow_edge`` outlined in the error map) and its
+    PNG file (downsampled to ``max_size``, at ``exposure``), made once when first used (on the
+    thread that writes the files)."""
 
     def __init__(self, image: np.ndarray, interior: np.ndarray, *, silhouette: np.ndarray, max_size: int,
                  exposure: float = 1.0, mismatch: np.ndarray | None = None,
@@ -207,14 +207,16 @@ def _half(mask: np.ndarray) -> np.ndarray:
     return (ones * _HALF_ONE).view(np.float16)
 
 
-def error_image_jobs(folder: Path, stem: str, image: np.ndarray, reference: ReferenceFiles, *, threshold: float,
+def error_image_jobs(folder: Path, stem: str, image: np.ndarray, reference: ReferenceFiles, *, rel: np.ndarray,
                      max_size: int, flip_map: np.ndarray, maps: HeatMaps,
                      attributes: dict[str, Any] | None = None) -> list[Callable[[], None]]:
     """The files of :func:`save_error_images` as jobs of one or two files each, to run in any
-    order; each makes ``folder`` if it is not there."""
+    order; each makes ``folder`` if it is not there. ``rel`` and ``flip_map``: the (H, W) relative
+    error (:func:`~shadelib.measure.metrics.relative_error_map` over the interior and shadow-edge
+    pixels) and FLIP maps the run's errors came from."""
     title = "\n".join(textwrap.wrap(stem.replace("_", " "), 48))
     return [functools.partial(_write_reference, folder / f"{stem}_reference.png", reference),
-            functools.partial(_save_error, folder, stem, image, reference, threshold=threshold, max_size=max_size,
+            functools.partial(_save_error, folder, stem, image, reference, rel=rel, max_size=max_size,
                               title=title, maps=maps, attributes=attributes),
             functools.partial(save_flip_map, folder / f"{stem}_flip.png", flip_map, reference.interior, title=title,
                               flip_max=maps.flip_max, max_size=max_size, maps=maps)]
@@ -225,11 +227,10 @@ def _write_reference(path: Path, reference: ReferenceFiles) -> None:
     path.write_bytes(reference.png)
 
 
-def _save_error(folder: Path, stem: str, image: np.ndarray, reference: ReferenceFiles, *, threshold: float,
+def _save_error(folder: Path, stem: str, image: np.ndarray, reference: ReferenceFiles, *, rel: np.ndarray,
                 max_size: int, title: str, maps: HeatMaps, attributes: dict[str, Any] | None) -> None:
-    """``stem.exr`` and ``stem_error.png``, which share the relative error."""
+    """``stem.exr`` and ``stem_error.png``, which share the relative error ``rel``."""
     folder.mkdir(parents=True, exist_ok=True)
-    rel = relative_error_map(image, reference.image, reference.interior | reference.shadow_edge, threshold=threshold)
     io.write_exr(folder / f"{stem}.exr", image, extra={**reference.channels(), "rel_err": np.nan_to_num(rel, nan=0.0)},
                  attributes=attributes)
     shown = _downsample(rel, max_size)
@@ -262,7 +263,8 @@ def save_error_images(folder: Path, stem: str, image: np.ndarray, reference: np.
         flip_map = flip(image, reference, mask, exposure=flip_exposure)[1]
     files = ReferenceFiles(reference, mask, silhouette=silhouette, mismatch=mismatch, shadow_edge=shadow_edge,
                            max_size=max_size, exposure=exposure)
-    for job in error_image_jobs(folder, stem, image, files, threshold=threshold, max_size=max_size,
+    rel = relative_error_map(image, reference, mask | files.shadow_edge, threshold=threshold)
+    for job in error_image_jobs(folder, stem, image, files, rel=rel, max_size=max_size,
                                 flip_map=flip_map, maps=maps, attributes=attributes):
         job()
 

@@ -440,12 +440,14 @@ class GroupWorker:
 
     def _save_images(self, run: Run, name: str, stem: str, image: np.ndarray, ref: Reference,
                      compared: Comparison) -> None:
-        """Hand the run's error images against ``ref`` to the background writer (its FLIP map from
-        ``compared``, computed here when the metrics did not: the writer runs no Dr.Jit kernel)."""
+        """Hand the run's error images against ``ref`` to the background writer (its relative error
+        and FLIP maps from ``compared``, the FLIP values computed here when the metrics did not: the
+        writer runs no Dr.Jit kernel)."""
         images = self.cfg.images
         with self.clock("images"):
+            measured = ("interior", "shadow_edge") if ref.shadow_edge.any() else ("interior",)
             jobs = error_image_jobs(self.out_dir / "images", stem, image, ref.files(images.max_size, images.exposure),
-                                    threshold=self.cfg.threshold, max_size=images.max_size,
+                                    rel=compared.relative_error_map(measured), max_size=images.max_size,
                                     flip_map=compared.flip_map("interior"), maps=self.maps,
                                     attributes={**run_fields(run), "ref": name, "sweep": self.cfg.name})
             for job in jobs:  # one at a time: a timing waits for the file being written only

@@ -200,12 +200,14 @@ def error_metrics(
     """
     image_f, reference_f, mask_b = _validate_images(image, reference, mask)
     _check_option("threshold", threshold, allow_zero=True)
-    return _error_stats(_masked(image_f, mask_b), _masked(reference_f, mask_b), threshold)
+    image_m, reference_m = _masked(image_f, mask_b), _masked(reference_f, mask_b)
+    return _error_stats(image_m, reference_m, relative_error(image_m, reference_m, threshold))
 
 
-def _error_stats(image_m: NDArray[np.float64], reference_m: NDArray[np.float64], threshold: float) -> dict[str, float]:
-    """:func:`error_metrics` of the masked pixels' (N, 3) values, in the image's order."""
-    rel = relative_error(image_m, reference_m, threshold)
+def _error_stats(image_m: NDArray[np.float64], reference_m: NDArray[np.float64],
+                 rel: NDArray[np.float64]) -> dict[str, float]:
+    """:func:`error_metrics` of the masked pixels' (N, 3) values, in the image's order, and their
+    :func:`relative_error` ``rel``."""
     rel_values = rel[~np.isnan(rel)]
     max_rel, mean_rel, p99_rel = _max_mean_p99(rel_values)
 

@@ -23,7 +23,7 @@ from ..backend import require_variant
 from .ciede2000 import delta_e_2000, lab_at
 from .flip import flip_values
 from .metrics import (FlipReference, _check_option, _checked_rgb, _data_range, _delta_e_stats, _error_stats,
-                      _validate_mask, flip_reference)
+                      _validate_mask, flip_reference, relative_error)
 from .ssim import ssim_values
 
 __all__ = ["Comparison", "PreparedReference"]
@@ -150,6 +150,7 @@ class Comparison:
         self.reference = reference
         self._flat: mi.Float64 | None = None
         self._flip: dict[str, NDArray[np.float32]] = {}
+        self._rel: dict[str, NDArray[np.float64]] = {}
 
     @property
     def flat(self) -> mi.Float64:
@@ -166,7 +167,24 @@ class Comparison:
     def errors(self, region: str) -> dict[str, float]:
         """:func:`~.metrics.error_metrics` over ``region``."""
         r = self.reference.region(region)
-        return _error_stats(_rows(self.image, r.pixels), r.reference, self.reference.threshold)
+        rows = _rows(self.image, r.pixels)
+        return _error_stats(rows, r.reference, self._relative(region, rows))
+
+    def _relative(self, region: str, rows: NDArray[np.float64] | None = None) -> NDArray[np.float64]:
+        """The region's :func:`~.metrics.relative_error` (computed once; ``rows``: the image there)."""
+        if region not in self._rel:
+            r = self.reference.region(region)
+            rows = _rows(self.image, r.pixels) if rows is None else rows
+            self._rel[region] = relative_error(rows, r.reference, self.reference.threshold)
+        return self._rel[region]
+
+    def relative_error_map(self, regions: tuple[str, ...]) -> NDArray[np.float64]:
+        """:func:`~.metrics.relative_error_map`'s (H, W) map over the union of ``regions`` (the values
+        :meth:`errors` measured), NaN elsewhere."""
+        out = np.full(self.image.shape[0] * self.image.shape[1], np.nan)
+        for region in regions:
+            out[self.reference.region(region).pixels] = self._relative(region)
+        return out.reshape(self.image.shape[:2])
 
     def ciede2000(self, region: str) -> dict[str, float]:
         """:func:`~.metrics.ciede2000` over ``region``."""
